@@ -1,0 +1,78 @@
+"""Particle kinds, solver constants and the MPS weight function, shared by every kernel."""
+
+import warp as wp
+
+# Particle kinds. Each kernel selects the kinds it acts on and sums over with a bit mask
+# (1 << kind), so one kind array serves every pass.
+FLUID = wp.constant(0)
+WALL = wp.constant(1)
+DUMMY = wp.constant(2)
+RETIRED = wp.constant(3)
+
+MASK_FLUID = wp.constant(1 << 0)
+MASK_WALL = wp.constant(1 << 1)
+MASK_DUMMY = wp.constant(1 << 2)
+MASK_FLUID_WALL = wp.constant((1 << 0) | (1 << 1))
+MASK_PRESENT = wp.constant((1 << 0) | (1 << 1) | (1 << 2))
+
+# Gradient forms (METHOD.md, step 4).
+GRADIENT_SYMMETRIC = wp.constant(0)
+GRADIENT_PMIN = wp.constant(1)
+
+# Slots of the int32 status array that kernels raise and the host reads once per frame.
+STATUS_MARGIN_COUNT = wp.constant(0)
+STATUS_MARGIN_PARTICLE = wp.constant(1)
+STATUS_MARGIN_STEP = wp.constant(2)
+STATUS_ESCAPED_COUNT = wp.constant(3)
+STATUS_ESCAPED_PARTICLE = wp.constant(4)
+STATUS_ESCAPED_STEP = wp.constant(5)
+STATUS_NAN_COUNT = wp.constant(6)
+STATUS_NAN_PARTICLE = wp.constant(7)
+STATUS_NAN_STEP = wp.constant(8)
+STATUS_STEP = wp.constant(9)
+STATUS_SIZE = 10
+
+# Pairs closer than this fraction of l0 are treated as coincident and skipped: w(r) = re/r - 1
+# is singular at r = 0 and the pair has no direction there. The collision pass separates
+# particles long before they get this close.
+COINCIDENT_FRACTION = 1.0e-6
+
+
+@wp.struct
+class Constants:
+    """Scene constants precomputed on the host (Model), passed to every neighbour pass."""
+
+    dim: int
+    l0: float
+    re: float
+    re2: float
+    n0: float
+    inv_n0: float
+    lambda0: float
+    coincident2: float
+    rho: float
+    inv_rho: float
+    pressure_coeff: float  # c^2 rho / n0 [Pa]
+    nu: float
+    laplacian_coeff: float  # 2 d / (lambda0 n0)
+    gradient_coeff: float  # d / n0
+    gravity: wp.vec3
+    gradient_form: int
+    collision2: float  # (collision distance)^2 [m^2]
+    restitution: float
+    margin2: float  # (0.2 l0)^2: the displacement a step may make before the grid is stale
+    box_lo: wp.vec3
+    box_hi: wp.vec3
+
+
+@wp.func
+def weight(r: float, re: float) -> float:
+    """MPS weight w(r) = re / r - 1 for 0 < r < re (METHOD.md); callers guard r -> 0."""
+    if r >= re:
+        return 0.0
+    return re / r - 1.0
+
+
+@wp.func
+def in_mask(kind: int, mask: int) -> bool:
+    return ((1 << kind) & mask) != 0

@@ -1,0 +1,225 @@
+"""The physics of each explicit MPS pass, written once as per-pair and per-particle functions.
+
+Every neighbour pass is three ``@wp.func``s over a data struct: ``init`` (the accumulator of
+particle i), ``pair`` (what neighbour j adds), ``finish`` (what particle i writes). The
+neighbour iteration that calls them (all pairs, dense cell grid or hash grid; particle loop or
+cell loop) lives in :mod:`mpswarp.kernels.neighbors`, so the physics is not copied per grid.
+"""
+
+import warp as wp
+
+from .common import (
+    FLUID,
+    GRADIENT_SYMMETRIC,
+    STATUS_MARGIN_COUNT,
+    STATUS_MARGIN_PARTICLE,
+    STATUS_MARGIN_STEP,
+    STATUS_STEP,
+    Constants,
+    weight,
+)
+
+
+@wp.func
+def flag_margin(status: wp.array(dtype=wp.int32), i: int, disp2: float, margin2: float):
+    """Record a particle that moved further than the grid margin since the grid was built."""
+    if disp2 > margin2:
+        wp.atomic_add(status, STATUS_MARGIN_COUNT, 1)
+        wp.atomic_min(status, STATUS_MARGIN_PARTICLE, i)
+        wp.atomic_min(status, STATUS_MARGIN_STEP, status[STATUS_STEP])
+
+
+# --- Step 1: viscosity (seed eq. 7) and the explicit prediction (seed eq. 6) -----------------
+
+
+@wp.struct
+class PredictData:
+    u: wp.array(dtype=wp.vec3)
+    x_star: wp.array(dtype=wp.vec3)
+    u_star: wp.array(dtype=wp.vec3)
+    status: wp.array(dtype=wp.int32)
+    dt: float
+
+
+@wp.func
+def predict_particle(c: Constants, d: PredictData, i: int, xi: wp.vec3, lap_u: wp.vec3):
+    """u* = u + (nu <lap u> + g) dt and r* = r + u* dt (seed eq. 6), with the margin check."""
+    u_star = d.u[i] + (c.nu * lap_u + c.gravity) * d.dt
+    step = u_star * d.dt
+    d.u_star[i] = u_star
+    d.x_star[i] = xi + step
+    flag_margin(d.status, i, wp.dot(step, step), c.margin2)
+
+
+@wp.func
+def viscosity_init(c: Constants, d: PredictData, i: int) -> wp.vec3:
+    return wp.vec3(0.0)
+
+
+@wp.func
+def viscosity_pair(
+    c: Constants, d: PredictData, i: int, j: int, xij: wp.vec3, r2: float, acc: wp.vec3
+) -> wp.vec3:
+    return acc + (d.u[j] - d.u[i]) * weight(wp.sqrt(r2), c.re)
+
+
+@wp.func
+def viscosity_finish(c: Constants, d: PredictData, i: int, xi: wp.vec3, acc: wp.vec3):
+    predict_particle(c, d, i, xi, c.laplacian_coeff * acc)
+
+
+# --- Steps 2 and 3: number density (seed eq. 9) and equation of state (seed eq. 8) ----------
+
+
+@wp.struct
+class DensityData:
+    n: wp.array(dtype=float)
+    p: wp.array(dtype=float)
+
+
+@wp.func
+def density_init(c: Constants, d: DensityData, i: int) -> float:
+    return 0.0
+
+
+@wp.func
+def density_pair(
+    c: Constants, d: DensityData, i: int, j: int, xij: wp.vec3, r2: float, acc: float
+) -> float:
+    return acc + weight(wp.sqrt(r2), c.re)
+
+
+@wp.func
+def density_finish(c: Constants, d: DensityData, i: int, xi: wp.vec3, acc: float):
+    d.n[i] = acc
+    # Below n0 the particle is at the free surface (or in tension): no negative pressure.
+    d.p[i] = wp.max(c.pressure_coeff * (acc - c.n0), 0.0)
+
+
+# --- Minimum pressure over the neighbourhood, for the (P_j - P_min,i) gradient --------------
+
+
+@wp.struct
+class PminData:
+    p: wp.array(dtype=float)
+    p_min: wp.array(dtype=float)
+
+
+@wp.func
+def pmin_init(c: Constants, d: PminData, i: int) -> float:
+    return d.p[i]
+
+
+@wp.func
+def pmin_pair(c: Constants, d: PminData, i: int, j: int, xij: wp.vec3, r2: float, acc: float) -> float:
+    return wp.min(acc, d.p[j])
+
+
+@wp.func
+def pmin_finish(c: Constants, d: PminData, i: int, xi: wp.vec3, acc: float):
+    d.p_min[i] = acc
+
+
+# --- Steps 4 and 5: pressure gradient (seed eq. 10) and correction (seed eq. 11) ------------
+
+
+@wp.struct
+class GradientData:
+    p: wp.array(dtype=float)
+    p_min: wp.array(dtype=float)
+    u_star: wp.array(dtype=wp.vec3)
+    x_ref: wp.array(dtype=wp.vec3)
+    x_out: wp.array(dtype=wp.vec3)
+    u_out: wp.array(dtype=wp.vec3)
+    status: wp.array(dtype=wp.int32)
+    dt: float
+
+
+@wp.func
+def gradient_init(c: Constants, d: GradientData, i: int) -> wp.vec3:
+    return wp.vec3(0.0)
+
+
+@wp.func
+def gradient_pair(
+    c: Constants, d: GradientData, i: int, j: int, xij: wp.vec3, r2: float, acc: wp.vec3
+) -> wp.vec3:
+    dp = float(0.0)
+    if c.gradient_form == GRADIENT_SYMMETRIC:
+        dp = d.p[j] + d.p[i]
+    else:
+        dp = d.p[j] - d.p_min[i]
+    return acc + xij * (dp * weight(wp.sqrt(r2), c.re) / r2)
+
+
+@wp.func
+def gradient_finish(c: Constants, d: GradientData, i: int, xi: wp.vec3, acc: wp.vec3):
+    du = (-d.dt * c.inv_rho * c.gradient_coeff) * acc
+    x_new = xi + du * d.dt
+    d.u_out[i] = d.u_star[i] + du
+    d.x_out[i] = x_new
+    disp = x_new - d.x_ref[i]
+    flag_margin(d.status, i, wp.dot(disp, disp), c.margin2)
+
+
+# --- Step 6: short-range collision (METHOD.md, step 6) --------------------------------------
+
+
+@wp.struct
+class CollisionData:
+    kind: wp.array(dtype=wp.int32)
+    u: wp.array(dtype=wp.vec3)
+    x_out: wp.array(dtype=wp.vec3)
+    u_out: wp.array(dtype=wp.vec3)
+    dt: float
+
+
+@wp.func
+def collision_init(c: Constants, d: CollisionData, i: int) -> wp.vec3:
+    return wp.vec3(0.0)
+
+
+@wp.func
+def collision_pair(
+    c: Constants, d: CollisionData, i: int, j: int, xij: wp.vec3, r2: float, acc: wp.vec3
+) -> wp.vec3:
+    if r2 >= c.collision2:
+        return acc
+    normal = xij / wp.sqrt(r2)
+    approach = wp.dot(d.u[i] - d.u[j], normal)
+    if approach <= 0.0:
+        return acc
+    # Equal fluid masses share the impulse; a fixed wall takes none of it.
+    share = float(1.0)
+    if d.kind[j] == FLUID:
+        share = 0.5
+    return acc - normal * ((1.0 + c.restitution) * share * approach)
+
+
+@wp.func
+def collision_finish(c: Constants, d: CollisionData, i: int, xi: wp.vec3, acc: wp.vec3):
+    d.u_out[i] = d.u[i] + acc
+    d.x_out[i] = xi + acc * d.dt
+
+
+# --- Neighbour count: a diagnostic, and the test of the neighbour sets ----------------------
+
+
+@wp.struct
+class CountData:
+    count: wp.array(dtype=wp.int32)
+
+
+@wp.func
+def count_init(c: Constants, d: CountData, i: int) -> int:
+    return 0
+
+
+@wp.func
+def count_pair(c: Constants, d: CountData, i: int, j: int, xij: wp.vec3, r2: float, acc: int) -> int:
+    return acc + 1
+
+
+@wp.func
+def count_finish(c: Constants, d: CountData, i: int, xi: wp.vec3, acc: int):
+    d.count[i] = acc

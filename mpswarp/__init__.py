@@ -1,0 +1,56 @@
+"""mpswarp: explicit MPS free-surface fluid simulation on NVIDIA Warp, on CPU and CUDA.
+
+Typical use::
+
+    import mpswarp
+    sim = mpswarp.Simulation("dam_break_2d", device="cpu")
+    for frame in sim.frames(end_time=0.2):
+        print(frame.time, frame.positions[:, 0].max())
+"""
+
+from .errors import SceneError, SimulationError
+from .model import Model, State
+from .particles import DUMMY, FLUID, RETIRED, WALL, count_particles, generate_particles, lattice_constants
+from .scene import (
+    FluidBlock,
+    Numerics,
+    Obstacle,
+    Physics,
+    Scene,
+    Tank,
+    builtin_scenes,
+    load_scene,
+    resolve_scene,
+    scene_from_dict,
+)
+from .simulation import Frame, Simulation
+from .solver import Solver
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "DUMMY",
+    "FLUID",
+    "RETIRED",
+    "WALL",
+    "FluidBlock",
+    "Frame",
+    "Model",
+    "Numerics",
+    "Obstacle",
+    "Physics",
+    "Scene",
+    "SceneError",
+    "Simulation",
+    "SimulationError",
+    "Solver",
+    "State",
+    "Tank",
+    "builtin_scenes",
+    "count_particles",
+    "generate_particles",
+    "lattice_constants",
+    "load_scene",
+    "resolve_scene",
+    "scene_from_dict",
+]

@@ -1,0 +1,168 @@
+"""Model (static data built once from a scene) and State (what changes every step)."""
+
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+import warp as wp
+
+from .errors import SceneError
+from .kernels.common import COINCIDENT_FRACTION, GRADIENT_PMIN, GRADIENT_SYMMETRIC, Constants
+from .particles import FLUID, Particles, count_particles, generate_particles, lattice_constants
+from .scene import VELOCITY_COURANT_LIMIT, Scene
+
+# Device bytes per particle: two states (x, u, n, p), the step's scratch (x*, u*, corrected x, u,
+# P_min), the kind, the sort's double-length keys and values, and the hash grid's arrays.
+BYTES_PER_PARTICLE = 2 * (12 + 12 + 4 + 4) + (4 * 12 + 4) + 4 + 16 + 16
+BYTES_PER_CELL = 4
+
+
+def _free_memory(device: wp.context.Device) -> int:
+    if device.is_cuda:
+        return int(device.free_memory)
+    try:
+        return os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError):  # pragma: no cover - platforms without sysconf
+        return 1 << 62
+
+
+class State:
+    """Time-varying particle arrays, made by :meth:`Model.state`.
+
+    Attributes:
+        particle_x: Positions [m], vec3 (z = 0 in 2D).
+        particle_u: Velocities [m/s].
+        particle_n: Number density n* of the last step [1].
+        particle_p: Pressure of the last step [Pa].
+    """
+
+    def __init__(self, model: Model):
+        dev = model.device
+        self.particle_x = wp.array(model.initial_x, dtype=wp.vec3, device=dev)
+        self.particle_u = wp.array(model.initial_u, dtype=wp.vec3, device=dev)
+        self.particle_n = wp.zeros(model.particle_count, dtype=float, device=dev)
+        self.particle_p = wp.zeros(model.particle_count, dtype=float, device=dev)
+
+    def assign(self, other: State) -> None:
+        for name in ("particle_x", "particle_u", "particle_n", "particle_p"):
+            wp.copy(getattr(self, name), getattr(other, name))
+
+
+class Model:
+    """Everything about a scene that does not change during a run.
+
+    Attributes:
+        scene: The validated scene.
+        device: The Warp device.
+        dimension: 2 or 3.
+        l0: Particle spacing [m].
+        re: Effective radius [m].
+        n0: Reference number density [1].
+        lambda0: Laplacian coefficient [m^2].
+        dt: Time step [s].
+        sound_speed: Artificial sound speed c [m/s].
+        particle_count, fluid_count: Particle numbers (fluid particles come first).
+        particle_kind: Device array of kinds (0 fluid, 1 wall, 2 dummy, 3 retired).
+        box_lo, box_hi: The simulation box (tank, walls and headroom) [m], 3 components.
+        cell_size: Neighbour cell side re + 0.2 l0 [m].
+        grid_dims: Cells per axis (1 along z in 2D).
+        constants: The :class:`Constants` struct the kernels receive.
+    """
+
+    def __init__(self, scene: Scene, device: str | wp.context.Device | None = None,
+                 particles: Particles | None = None):
+        scene.validate()
+        self.scene = scene
+        self.device = wp.get_device(device)
+        d = self.dimension = scene.dimension
+        l0 = self.l0 = scene.l0
+        self.re = scene.re
+        n0, lam = lattice_constants(d, scene.numerics.re_over_l0)
+        self.n0, self.lambda0 = n0, lam * l0 * l0
+        self.dt = scene.time_step
+        self.sound_speed = scene.sound_speed
+
+        layers = scene.tank.wall_layers + scene.dummy_layers
+        lo = np.zeros(3)
+        hi = np.zeros(3)
+        for a in range(d):
+            lo[a] = scene.tank.min[a] - layers * l0
+            hi[a] = scene.tank.max[a] + (scene.tank.headroom if a == 1 else layers * l0)
+        if d == 2:
+            lo[2], hi[2] = -l0, l0
+        self.box_lo, self.box_hi = lo, hi
+        self.cell_size = self.re + VELOCITY_COURANT_LIMIT * l0
+        dims = [max(1, math.ceil((hi[a] - lo[a]) / self.cell_size)) for a in range(3)]
+        if d == 2:
+            dims[2] = 1
+        self.grid_origin = lo.copy()
+        if d == 2:
+            self.grid_origin[2] = -0.5 * self.cell_size
+        self.grid_dims = dims
+        self.cell_count = math.prod(dims)
+
+        if particles is None:
+            counts = count_particles(scene)
+            self._check_capacity(counts.total, counts.fluid)
+            particles = generate_particles(scene)
+        else:
+            self._check_capacity(len(particles.positions), particles.fluid_count)
+        kinds = np.asarray(particles.kinds, dtype=np.int32)
+        nf = int(np.count_nonzero(kinds == FLUID))
+        if not np.all(kinds[:nf] == FLUID):
+            raise ValueError("fluid particles must come first")
+        self.particle_count = len(kinds)
+        self.fluid_count = nf
+        self.initial_x = np.asarray(particles.positions, dtype=np.float32)
+        self.initial_u = np.asarray(particles.velocities, dtype=np.float32)
+        self.initial_kind = kinds
+        self.particle_kind = wp.array(kinds, dtype=wp.int32, device=self.device)
+        self.constants = self._constants()
+
+    def _check_capacity(self, total: int, fluid: int) -> None:
+        if fluid == 0:
+            raise SceneError("fluid", "the fluid blocks hold no lattice site (smaller than l0?)")
+        if total >= 2**30:
+            raise SceneError("particle_spacing", f"{total:,} particles exceed the int32 index range of the grid sort")
+        if self.cell_count >= 2**31 - 1:
+            raise SceneError("particle_spacing", f"{self.cell_count:,} grid cells exceed the int32 cell index range")
+        need = total * BYTES_PER_PARTICLE + (self.cell_count + 1) * BYTES_PER_CELL
+        have = _free_memory(self.device)
+        if need > have:
+            raise SceneError("particle_spacing",
+                             f"{total:,} particles and {self.cell_count:,} cells need {need / 2**30:.2f} GiB; "
+                             f"device {self.device.alias} has {have / 2**30:.2f} GiB free")
+
+    def _constants(self) -> Constants:
+        s, p = self.scene, self.scene.physics
+        c = Constants()
+        c.dim = self.dimension
+        c.l0 = self.l0
+        c.re = self.re
+        c.re2 = self.re * self.re
+        c.n0 = self.n0
+        c.inv_n0 = 1.0 / self.n0
+        c.lambda0 = self.lambda0
+        c.coincident2 = (COINCIDENT_FRACTION * self.l0) ** 2
+        c.rho = p.density
+        c.inv_rho = 1.0 / p.density
+        c.pressure_coeff = self.sound_speed**2 * p.density / self.n0
+        c.nu = p.kinematic_viscosity
+        c.laplacian_coeff = 2.0 * self.dimension / (self.lambda0 * self.n0)
+        c.gradient_coeff = self.dimension / self.n0
+        g = np.zeros(3)
+        g[: self.dimension] = p.gravity
+        c.gravity = wp.vec3(*g)
+        c.gradient_form = GRADIENT_PMIN if p.pressure_gradient == "pmin" else GRADIENT_SYMMETRIC
+        c.collision2 = (p.collision_distance_over_l0 * self.l0) ** 2
+        c.restitution = p.restitution
+        c.margin2 = (VELOCITY_COURANT_LIMIT * self.l0) ** 2
+        c.box_lo = wp.vec3(*self.box_lo)
+        c.box_hi = wp.vec3(*self.box_hi)
+        return c
+
+    def state(self) -> State:
+        """A new State at the scene's initial condition."""
+        return State(self)

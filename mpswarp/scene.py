@@ -1,0 +1,417 @@
+"""Scenes as data: dataclasses that a TOML scene file maps onto one to one, and their checks.
+
+A scene declares its physics (dimension, gravity, viscosity on or off, walls) and the solver
+runs only the passes it needs. Lengths are in metres, times in seconds, SI throughout; vectors
+have one entry per dimension (x, y[, z]) with y up.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .errors import SceneError
+
+GRADIENT_FORMS = ("symmetric", "pmin")
+GRIDS = ("dense", "hash")
+SEARCHES = ("particle-loop", "cell-loop", "all-pairs")
+ESCAPE_POLICIES = ("error", "retire")
+VELOCITY_COURANT_LIMIT = 0.2  # u_max dt < 0.2 l0 (METHOD.md): also the grid's margin
+SOUND_COURANT_LIMIT = 1.0  # c dt < l0
+
+
+@dataclass
+class Physics:
+    """What the fluid is and which forces act on it."""
+
+    gravity: list[float] = field(default_factory=lambda: [0.0, -9.8])
+    """Gravitational acceleration, one entry per dimension [m/s^2]. All zeros: no gravity."""
+    density: float = 1000.0
+    """Fluid density rho [kg/m^3]."""
+    kinematic_viscosity: float = 1.0e-6
+    """Kinematic viscosity nu [m^2/s]. 0 means the viscosity pass does not run at all."""
+    sound_speed: float | None = None
+    """Artificial sound speed c [m/s]. Give this or ``sound_speed_factor``, not both."""
+    sound_speed_factor: float | None = 10.0
+    """k in c = k sqrt(2 g H), H the height of the highest fluid above the tank floor [1]."""
+    pressure_gradient: str = "symmetric"
+    """Pressure-gradient form: ``symmetric`` (P_i + P_j, the seed's) or ``pmin`` (P_j - P_min,i)."""
+    collision_distance_over_l0: float = 0.9
+    """Approaching pairs closer than this many l0 exchange normal velocity [1]. 0: no collision pass."""
+    restitution: float = 0.2
+    """Coefficient of restitution of the collision model [1]."""
+
+
+@dataclass
+class Numerics:
+    """How the equations are discretised and stepped."""
+
+    re_over_l0: float = 2.1
+    """Effective radius re in units of the particle spacing l0 [1]."""
+    courant_sound: float = 0.4
+    """c dt / l0 used to choose dt; at most 1 [1]."""
+    courant_velocity: float = 0.1
+    """u_max dt / l0 used to choose dt, u_max estimated from the free-fall height; at most 0.2 [1]."""
+    time_step: float | None = None
+    """Fixed time step dt [s]; None derives it from the two Courant numbers. Checked against both limits."""
+    grid: str = "dense"
+    """Neighbour structure rebuilt every step: ``dense`` (cell grid) or ``hash`` (wp.HashGrid)."""
+    search: str = "particle-loop"
+    """Neighbour loop: ``particle-loop`` (textbook), ``cell-loop`` (the seed's) or ``all-pairs``."""
+    end_time: float = 1.0
+    """Simulated time at which a run stops [s]."""
+    output_fps: float = 60.0
+    """Output frames per simulated second [1/s]: progress, USD frames and checks run at this rate."""
+    escaped: str = "error"
+    """A fluid particle leaving the simulation box: ``error`` stops the run, ``retire`` removes and counts it."""
+
+
+@dataclass
+class Tank:
+    """An open-topped box of wall particles with dummy particles behind them."""
+
+    min: list[float] = field(default_factory=lambda: [0.0, 0.0])
+    """Inner corner of the tank (floor, left and back faces) [m]."""
+    max: list[float] = field(default_factory=lambda: [1.0, 0.6])
+    """Opposite inner corner; its y is the top of the side walls [m]."""
+    wall_layers: int = 2
+    """Layers of wall particles (number density and pressure, they push the fluid back) [1]."""
+    dummy_layers: int | None = None
+    """Layers of dummy particles behind the walls (number density only); None: enough to fill re [1]."""
+    headroom: float = 0.2
+    """Height above the side walls that still belongs to the simulation box [m]."""
+
+
+@dataclass
+class FluidBlock:
+    """A box of fluid particles on the lattice."""
+
+    min: list[float] = field(default_factory=lambda: [0.0, 0.0])
+    """Lower corner [m]."""
+    max: list[float] = field(default_factory=lambda: [0.25, 0.5])
+    """Upper corner [m]."""
+    velocity: list[float] | None = None
+    """Initial velocity [m/s]; None: at rest."""
+
+
+@dataclass
+class Obstacle:
+    """A solid box of wall particles inside the tank (its core is dummy particles)."""
+
+    min: list[float] = field(default_factory=lambda: [0.0, 0.0])
+    """Lower corner [m]."""
+    max: list[float] = field(default_factory=lambda: [0.1, 0.1])
+    """Upper corner [m]."""
+
+
+@dataclass
+class Scene:
+    """A complete simulation setup, as read from a scene file."""
+
+    name: str = "scene"
+    """Short identifier, used in output names."""
+    description: str = ""
+    """One line on what the scene shows."""
+    dimension: int = 2
+    """2 or 3."""
+    particle_spacing: float = 0.01
+    """Initial particle spacing l0 [m]."""
+    physics: Physics = field(default_factory=Physics)
+    numerics: Numerics = field(default_factory=Numerics)
+    tank: Tank = field(default_factory=Tank)
+    fluid: list[FluidBlock] = field(default_factory=list)
+    """Fluid blocks; they may not overlap each other, the walls or obstacles."""
+    obstacle: list[Obstacle] = field(default_factory=list)
+    """Solid boxes inside the tank."""
+
+    # -- derived quantities ---------------------------------------------------------------
+    @property
+    def l0(self) -> float:
+        return self.particle_spacing
+
+    @property
+    def re(self) -> float:
+        """Effective radius [m]."""
+        return self.numerics.re_over_l0 * self.particle_spacing
+
+    @property
+    def gravity_magnitude(self) -> float:
+        return math.sqrt(sum(g * g for g in self.physics.gravity))
+
+    @property
+    def fluid_height(self) -> float:
+        """Height of the highest fluid above the tank floor [m]."""
+        if not self.fluid:
+            return 0.0
+        return max(b.max[1] for b in self.fluid) - self.tank.min[1]
+
+    @property
+    def sound_speed(self) -> float:
+        """The artificial sound speed c [m/s], given or derived from the fluid height."""
+        p = self.physics
+        if p.sound_speed is not None:
+            return p.sound_speed
+        return p.sound_speed_factor * math.sqrt(2.0 * self.gravity_magnitude * self.fluid_height)
+
+    @property
+    def expected_max_speed(self) -> float:
+        """Free-fall speed from the top of the fluid to the floor plus any initial speed [m/s]."""
+        v0 = max((math.sqrt(sum(v * v for v in b.velocity)) for b in self.fluid if b.velocity),
+                 default=0.0)
+        return math.sqrt(2.0 * self.gravity_magnitude * max(self.fluid_height, 0.0)) + v0
+
+    @property
+    def dummy_layers(self) -> int:
+        if self.tank.dummy_layers is not None:
+            return self.tank.dummy_layers
+        return max(1, int(math.floor(self.numerics.re_over_l0 + 1e-9)))
+
+    @property
+    def time_step(self) -> float:
+        """dt [s]: the scene's, or the largest that both Courant numbers allow."""
+        n = self.numerics
+        if n.time_step is not None:
+            return n.time_step
+        l0 = self.particle_spacing
+        limits = [n.courant_sound * l0 / self.sound_speed]
+        u = self.expected_max_speed
+        if u > 0.0:
+            limits.append(n.courant_velocity * l0 / u)
+        return min(limits)
+
+    def with_overrides(self, **numerics: Any) -> Scene:
+        """A copy with some ``numerics`` fields replaced (``grid="hash"``, ``end_time=0.1``)."""
+        return dataclasses.replace(self, numerics=dataclasses.replace(self.numerics, **numerics))
+
+    def validate(self) -> Scene:
+        """Check every field; raise :class:`SceneError` naming the first bad one. Returns self."""
+        _validate(self)
+        return self
+
+
+# -- loading ------------------------------------------------------------------------------
+
+_SECTIONS = {"physics": Physics, "numerics": Numerics, "tank": Tank}
+_LISTS = {"fluid": FluidBlock, "obstacle": Obstacle}
+
+
+def _build(cls, data: Any, where: str):
+    if not isinstance(data, dict):
+        raise SceneError(where, f"expected a table, got {type(data).__name__}")
+    names = {f.name for f in dataclasses.fields(cls)}
+    for key in data:
+        if key not in names:
+            prefix = f"{where}." if where else ""
+            raise SceneError(f"{prefix}{key}", f"unknown key; {cls.__name__} has: {', '.join(sorted(names))}")
+    return data
+
+
+def scene_from_dict(data: dict, source: str = "scene") -> Scene:
+    """Build a :class:`Scene` from the tables of a scene file and validate it."""
+    _build(Scene, data, "")
+    kwargs: dict[str, Any] = {}
+    for key, value in data.items():
+        if key in _SECTIONS:
+            kwargs[key] = _SECTIONS[key](**_build(_SECTIONS[key], value, key))
+        elif key in _LISTS:
+            if not isinstance(value, list):
+                raise SceneError(key, f"expected an array of tables ([[{key}]]), got {type(value).__name__}")
+            cls = _LISTS[key]
+            kwargs[key] = [cls(**_build(cls, item, f"{key}[{k}]")) for k, item in enumerate(value)]
+        else:
+            kwargs[key] = value
+    kwargs.setdefault("name", Path(source).stem)
+    return Scene(**kwargs).validate()
+
+
+def load_scene(path: str | Path) -> Scene:
+    """Read and validate a TOML scene file."""
+    path = Path(path)
+    try:
+        text = path.read_text()
+    except OSError as e:
+        raise SceneError("", f"cannot read scene file {path}: {e.strerror}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise SceneError("", f"{path.name} is not valid TOML: {e}") from None
+    return scene_from_dict(data, source=path.name)
+
+
+def builtin_scenes() -> dict[str, Path]:
+    """The scene files shipped with mpswarp, by name."""
+    from importlib import resources
+
+    root = resources.files("mpswarp.scenes")
+    return {Path(p.name).stem: Path(str(p)) for p in root.iterdir() if p.name.endswith(".toml")}
+
+
+def resolve_scene(name_or_path: str | Path | Scene | None) -> Scene:
+    """A Scene from a Scene, a file path or a built-in name; None gives the default scene."""
+    if isinstance(name_or_path, Scene):
+        return name_or_path.validate()
+    if name_or_path is None:
+        name_or_path = DEFAULT_SCENE
+    path = Path(name_or_path)
+    if path.suffix == ".toml" or path.exists():
+        return load_scene(path)
+    scenes = builtin_scenes()
+    if str(name_or_path) in scenes:
+        return load_scene(scenes[str(name_or_path)])
+    raise SceneError("", f"no scene file or built-in scene named {str(name_or_path)!r} "
+                         f"(built-in: {', '.join(sorted(scenes))})")
+
+
+DEFAULT_SCENE = "dam_break_2d"
+
+
+# -- validation ---------------------------------------------------------------------------
+
+
+def _number(value, where: str, *, positive=False, nonnegative=False, integer=False):
+    kinds = (int,) if integer else (int, float)
+    if isinstance(value, bool) or not isinstance(value, kinds):
+        raise SceneError(where, f"expected {'an integer' if integer else 'a number'}, got {value!r}")
+    if not math.isfinite(value):
+        raise SceneError(where, f"must be finite, got {value!r}")
+    if positive and value <= 0:
+        raise SceneError(where, f"must be positive, got {value!r}")
+    if nonnegative and value < 0:
+        raise SceneError(where, f"must not be negative, got {value!r}")
+    return value
+
+
+def _vector(value, where: str, dim: int) -> list[float]:
+    if not isinstance(value, (list, tuple)) or len(value) != dim:
+        raise SceneError(where, f"expected {dim} numbers (one per dimension), got {value!r}")
+    for k, v in enumerate(value):
+        _number(v, f"{where}[{k}]")
+    return [float(v) for v in value]
+
+
+def _choice(value, where: str, choices) -> str:
+    if value not in choices:
+        raise SceneError(where, f"must be one of {', '.join(choices)}; got {value!r}")
+    return value
+
+
+def _box(lo, hi, where: str, dim: int):
+    lo = _vector(lo, f"{where}.min", dim)
+    hi = _vector(hi, f"{where}.max", dim)
+    for k in range(dim):
+        if hi[k] <= lo[k]:
+            raise SceneError(f"{where}.max", f"must exceed min along axis {'xyz'[k]} ({hi[k]} <= {lo[k]})")
+    return lo, hi
+
+
+def _overlap(a, b, dim: int, eps: float) -> bool:
+    return all(a[0][k] < b[1][k] - eps and b[0][k] < a[1][k] - eps for k in range(dim))
+
+
+def _validate(s: Scene) -> None:
+    if not isinstance(s.name, str) or not s.name:
+        raise SceneError("name", "must be a non-empty string")
+    if s.dimension not in (2, 3) or isinstance(s.dimension, bool):
+        raise SceneError("dimension", f"must be 2 or 3, got {s.dimension!r}")
+    d = s.dimension
+    l0 = _number(s.particle_spacing, "particle_spacing", positive=True)
+    p, n, t = s.physics, s.numerics, s.tank
+
+    _vector(p.gravity, "physics.gravity", d)
+    _number(p.density, "physics.density", positive=True)
+    _number(p.kinematic_viscosity, "physics.kinematic_viscosity", nonnegative=True)
+    if (p.sound_speed is None) == (p.sound_speed_factor is None):
+        raise SceneError("physics.sound_speed", "give exactly one of sound_speed and sound_speed_factor")
+    if p.sound_speed is not None:
+        _number(p.sound_speed, "physics.sound_speed", positive=True)
+    else:
+        _number(p.sound_speed_factor, "physics.sound_speed_factor", positive=True)
+    _choice(p.pressure_gradient, "physics.pressure_gradient", GRADIENT_FORMS)
+    _number(p.collision_distance_over_l0, "physics.collision_distance_over_l0", nonnegative=True)
+    if p.collision_distance_over_l0 >= 1.0:
+        raise SceneError("physics.collision_distance_over_l0", "must be below 1 (a fraction of l0)")
+    _number(p.restitution, "physics.restitution", nonnegative=True)
+    if p.restitution > 1.0:
+        raise SceneError("physics.restitution", f"must be at most 1, got {p.restitution}")
+
+    _number(n.re_over_l0, "numerics.re_over_l0", positive=True)
+    if not 1.0 < n.re_over_l0 <= 4.0:
+        raise SceneError("numerics.re_over_l0", f"must lie in (1, 4], got {n.re_over_l0}")
+    _number(n.courant_sound, "numerics.courant_sound", positive=True)
+    if n.courant_sound > SOUND_COURANT_LIMIT:
+        raise SceneError("numerics.courant_sound", f"breaks the Courant limit c dt < l0: {n.courant_sound} > 1")
+    _number(n.courant_velocity, "numerics.courant_velocity", positive=True)
+    if n.courant_velocity > VELOCITY_COURANT_LIMIT:
+        raise SceneError("numerics.courant_velocity",
+                         f"breaks the Courant limit u dt < 0.2 l0 (the grid margin): {n.courant_velocity} > 0.2")
+    _choice(n.grid, "numerics.grid", GRIDS)
+    _choice(n.search, "numerics.search", SEARCHES)
+    if n.search == "cell-loop" and n.grid != "dense":
+        raise SceneError("numerics.search", "the cell loop walks the cells of the dense grid: set grid = 'dense'")
+    _number(n.end_time, "numerics.end_time", positive=True)
+    _number(n.output_fps, "numerics.output_fps", positive=True)
+    _choice(n.escaped, "numerics.escaped", ESCAPE_POLICIES)
+
+    tlo, thi = _box(t.min, t.max, "tank", d)
+    _number(t.wall_layers, "tank.wall_layers", positive=True, integer=True)
+    if t.dummy_layers is not None:
+        _number(t.dummy_layers, "tank.dummy_layers", nonnegative=True, integer=True)
+    _number(t.headroom, "tank.headroom", nonnegative=True)
+    for k in range(d):
+        cells = (thi[k] - tlo[k]) / l0
+        if abs(cells - round(cells)) > 1e-3 or round(cells) < 1:
+            raise SceneError("tank.max", f"the tank is {thi[k] - tlo[k]:g} m along {'xyz'[k]}, "
+                                         f"not a whole number of particle spacings (l0 = {l0:g} m)")
+
+    if not s.fluid:
+        raise SceneError("fluid", "the scene has no fluid block")
+    eps = 1e-6 * l0
+    boxes = []
+    for k, b in enumerate(s.fluid):
+        where = f"fluid[{k}]"
+        lo, hi = _box(b.min, b.max, where, d)
+        if b.velocity is not None:
+            _vector(b.velocity, f"{where}.velocity", d)
+        for a in range(d):
+            if lo[a] < tlo[a] - eps or hi[a] > thi[a] + eps:
+                raise SceneError(where, f"fluid outside the tank along {'xyz'[a]}: "
+                                        f"{lo[a]:g} .. {hi[a]:g} m, tank {tlo[a]:g} .. {thi[a]:g} m")
+        for other, (olo, ohi) in enumerate(boxes):
+            if _overlap((lo, hi), (olo, ohi), d, eps):
+                raise SceneError(where, f"overlaps fluid[{other}]")
+        boxes.append((lo, hi))
+    for k, o in enumerate(s.obstacle):
+        where = f"obstacle[{k}]"
+        lo, hi = _box(o.min, o.max, where, d)
+        for a in range(d):
+            if lo[a] < tlo[a] - eps or hi[a] > thi[a] + eps:
+                raise SceneError(where, f"obstacle outside the tank along {'xyz'[a]}")
+        for f, fb in enumerate(boxes):
+            if _overlap((lo, hi), fb, d, eps):
+                raise SceneError(f"fluid[{f}]", f"overlaps the walls of obstacle[{k}]")
+
+    if s.fluid_height <= 0.0 and p.sound_speed is None:
+        raise SceneError("physics.sound_speed_factor", "needs fluid above the tank floor; give sound_speed")
+    if s.sound_speed <= 0.0:
+        raise SceneError("physics.sound_speed_factor",
+                         "derives c = k sqrt(2 g H) = 0 (no gravity): give sound_speed instead")
+
+    dt = s.time_step
+    if n.time_step is not None:
+        _number(n.time_step, "numerics.time_step", positive=True)
+        c = s.sound_speed
+        if c * dt >= SOUND_COURANT_LIMIT * l0:
+            raise SceneError("numerics.time_step",
+                             f"dt = {dt:g} s breaks the Courant limit c dt < l0: "
+                             f"c dt / l0 = {c * dt / l0:.3g} with c = {c:.4g} m/s (largest dt {l0 / c:.3g} s)")
+        u = s.expected_max_speed
+        if u * dt >= VELOCITY_COURANT_LIMIT * l0:
+            raise SceneError("numerics.time_step",
+                             f"dt = {dt:g} s breaks the Courant limit u_max dt < 0.2 l0: "
+                             f"u_max ~ {u:.3g} m/s gives u dt / l0 = {u * dt / l0:.3g}")
+    if dt * n.output_fps > 1.0:
+        raise SceneError("numerics.output_fps", f"a frame (1/{n.output_fps:g} s) is shorter than one step (dt = {dt:g} s)")

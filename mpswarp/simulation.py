@@ -1,0 +1,233 @@
+"""The public driver: a scene on a device, advanced by steps or to a time, read as numpy."""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import warp as wp
+
+from .errors import SimulationError
+from .kernels.common import (
+    STATUS_ESCAPED_COUNT,
+    STATUS_ESCAPED_PARTICLE,
+    STATUS_ESCAPED_STEP,
+    STATUS_MARGIN_COUNT,
+    STATUS_MARGIN_PARTICLE,
+    STATUS_MARGIN_STEP,
+    STATUS_NAN_COUNT,
+    STATUS_NAN_PARTICLE,
+    STATUS_NAN_STEP,
+)
+from .model import Model
+from .particles import FLUID, KIND_NAMES, RETIRED
+from .scene import Scene, resolve_scene
+from .solver import Solver
+
+
+@dataclass
+class Frame:
+    """A snapshot of the fluid particles, as numpy arrays with one row per fluid particle.
+
+    Attributes:
+        time: Simulated time [s].
+        step: Steps taken.
+        positions: (N, d) positions [m].
+        velocities: (N, d) velocities [m/s].
+        pressures: (N,) pressures [Pa].
+        number_densities: (N,) number densities n* [1].
+        active: (N,) False for particles retired after leaving the box.
+        ids: (N,) stable particle ids.
+    """
+
+    time: float
+    step: int
+    positions: np.ndarray
+    velocities: np.ndarray
+    pressures: np.ndarray
+    number_densities: np.ndarray
+    active: np.ndarray
+    ids: np.ndarray
+
+
+class Simulation:
+    """An explicit MPS simulation of one scene on one Warp device.
+
+    Args:
+        scene: A :class:`Scene`, a scene file path, a built-in scene name, or None (the default scene).
+        device: Warp device (``"cpu"``, ``"cuda:0"``); None is Warp's default device.
+        grid: Override the scene's neighbour grid (``"dense"`` or ``"hash"``).
+        search: Override the scene's neighbour loop.
+        use_graph: Replay the step as a CUDA graph (CUDA only); default True on CUDA.
+
+    Example:
+        >>> sim = Simulation("dam_break_2d", device="cpu")
+        >>> sim.advance_to(0.05)
+        >>> sim.fluid_positions().shape
+    """
+
+    def __init__(self, scene: Scene | str | Path | None = None, device: str | None = None,
+                 grid: str | None = None, search: str | None = None, use_graph: bool | None = None):
+        self.scene = resolve_scene(scene)
+        self.model = Model(self.scene, device)
+        self.solver = Solver(self.model, grid=grid, search=search)
+        self.device = self.model.device
+        self.dt = self.model.dt
+        self._states = [self.model.state(), self.model.state()]
+        self._current = 0
+        self.step_count = 0
+        self.retired_count = 0
+        self.use_graph = self.device.is_cuda if use_graph is None else bool(use_graph and self.device.is_cuda)
+        self._graphs = None
+
+    # -- properties ----------------------------------------------------------------------
+    @property
+    def state(self):
+        """The current :class:`State` (device arrays)."""
+        return self._states[self._current]
+
+    @property
+    def time(self) -> float:
+        """Simulated time [s]."""
+        return self.step_count * self.dt
+
+    @property
+    def fluid_count(self) -> int:
+        return self.model.fluid_count
+
+    @property
+    def particle_count(self) -> int:
+        return self.model.particle_count
+
+    # -- stepping ------------------------------------------------------------------------
+    def _step_once(self) -> None:
+        if self.use_graph:
+            if self._graphs is None and self.step_count > 0:
+                self._capture()
+            if self._graphs is not None:
+                wp.capture_launch(self._graphs[self._current])
+                self._current ^= 1
+                self.step_count += 1
+                return
+        a, b = self._states[self._current], self._states[self._current ^ 1]
+        self.solver.step(a, b, self.dt)
+        self._current ^= 1
+        self.step_count += 1
+
+    def _capture(self) -> None:
+        graphs = []
+        for k in (0, 1):
+            with wp.ScopedCapture(device=self.device) as capture:
+                self.solver.step(self._states[k], self._states[k ^ 1], self.dt)
+            graphs.append(capture.graph)
+        self._graphs = graphs
+
+    def step(self, count: int = 1) -> None:
+        """Take ``count`` steps of dt, then run the device checks once."""
+        for _ in range(count):
+            self._step_once()
+        self.check()
+
+    def advance_to(self, t: float) -> None:
+        """Step until the simulated time reaches t (to within one step)."""
+        target = math.ceil(t / self.dt - 1e-6)
+        if target > self.step_count:
+            self.step(target - self.step_count)
+
+    def frames(self, end_time: float | None = None, fps: float | None = None) -> Iterator[Frame]:
+        """Advance frame by frame and yield a snapshot at each output frame, t = 0 included."""
+        end_time = self.scene.numerics.end_time if end_time is None else end_time
+        fps = self.scene.numerics.output_fps if fps is None else fps
+        count = int(math.floor(end_time * fps + 1e-6))
+        times = [f / fps for f in range(count + 1)]
+        if end_time - times[-1] > 0.5 * self.dt:
+            times.append(end_time)  # a last, shorter frame ends the run at end_time
+        for t in times:
+            self.advance_to(t)
+            yield self.snapshot()
+
+    # -- checks --------------------------------------------------------------------------
+    def check(self) -> None:
+        """Read the device's flags (one synchronisation) and stop on any problem they record."""
+        self.solver.check_positions(self.state.particle_x)
+        s = self.solver.read_status()
+        if s[STATUS_NAN_COUNT]:
+            i = int(s[STATUS_NAN_PARTICLE])
+            raise SimulationError(
+                f"step {s[STATUS_NAN_STEP]}: {s[STATUS_NAN_COUNT]} particle(s) got a non-finite position "
+                f"(first: particle {i}); the run diverged: lower numerics.courant_sound or the sound speed")
+        if s[STATUS_MARGIN_COUNT]:
+            i = int(s[STATUS_MARGIN_PARTICLE])
+            x = self.state.particle_x.numpy()[i, : self.model.dimension]
+            raise SimulationError(
+                f"step {s[STATUS_MARGIN_STEP]}: {s[STATUS_MARGIN_COUNT]} of {self.particle_count:,} particles "
+                f"moved more than the grid margin 0.2 l0 = {0.2 * self.model.l0:.4g} m within one step "
+                f"(first: particle {i} near {_fmt(x)} m); lower numerics.courant_velocity or time_step")
+        if s[STATUS_ESCAPED_COUNT]:
+            i = int(s[STATUS_ESCAPED_PARTICLE])
+            if self.scene.numerics.escaped == "error":
+                x = self.state.particle_x.numpy()[i, : self.model.dimension]
+                d = self.model.dimension
+                raise SimulationError(
+                    f"step {s[STATUS_ESCAPED_STEP]}: {s[STATUS_ESCAPED_COUNT]} fluid particle(s) left the "
+                    f"simulation box {_fmt(self.model.box_lo[:d])} .. {_fmt(self.model.box_hi[:d])} m "
+                    f"(first: particle {i} at {_fmt(x)} m); raise tank.headroom or set numerics.escaped = 'retire'")
+            self.retired_count += int(s[STATUS_ESCAPED_COUNT])
+            self.solver.clear_flags()
+
+    # -- reading -------------------------------------------------------------------------
+    def particle_kinds(self) -> np.ndarray:
+        """Kinds of all particles: 0 fluid, 1 wall, 2 dummy, 3 retired (fluid that left the box)."""
+        return self.model.particle_kind.numpy()
+
+    def _fluid(self, array: wp.array) -> np.ndarray:
+        a = array.numpy()[: self.fluid_count]
+        return a[:, : self.model.dimension] if a.ndim == 2 else a
+
+    def fluid_positions(self) -> np.ndarray:
+        """(N_fluid, d) positions [m]."""
+        return self._fluid(self.state.particle_x)
+
+    def fluid_velocities(self) -> np.ndarray:
+        """(N_fluid, d) velocities [m/s]."""
+        return self._fluid(self.state.particle_u)
+
+    def fluid_pressures(self) -> np.ndarray:
+        """(N_fluid,) pressures of the last step [Pa]."""
+        return self._fluid(self.state.particle_p)
+
+    def fluid_number_densities(self) -> np.ndarray:
+        """(N_fluid,) number densities n* of the last step [1]."""
+        return self._fluid(self.state.particle_n)
+
+    def wall_positions(self) -> np.ndarray:
+        """(N_wall, d) positions of the wall particles (not the dummies) [m]."""
+        kinds = self.model.initial_kind
+        return self.model.initial_x[kinds == 1, : self.model.dimension]
+
+    def snapshot(self) -> Frame:
+        """All fluid arrays at the current time."""
+        kinds = self.particle_kinds()[: self.fluid_count]
+        return Frame(time=self.time, step=self.step_count, positions=self.fluid_positions(),
+                     velocities=self.fluid_velocities(), pressures=self.fluid_pressures(),
+                     number_densities=self.fluid_number_densities(), active=kinds != RETIRED,
+                     ids=np.arange(self.fluid_count, dtype=np.int64))
+
+    def describe(self) -> str:
+        """One line: scene, particle counts, dt, c and the neighbour structure."""
+        m = self.model
+        kinds = m.initial_kind
+        return (f"{self.scene.name}: {m.dimension}D, {m.particle_count:,} particles "
+                f"({m.fluid_count:,} fluid, {int((kinds == 1).sum()):,} wall, {int((kinds == 2).sum()):,} dummy), "
+                f"l0 = {m.l0:g} m, dt = {self.dt:.3g} s, c = {m.sound_speed:.3g} m/s, "
+                f"grid {self.solver.grid}/{self.solver.search} on {self.device.alias}")
+
+
+def _fmt(v) -> str:
+    return "(" + ", ".join(f"{float(a):.4g}" for a in v) + ")"
+
+
+__all__ = ["Frame", "Simulation", "KIND_NAMES", "FLUID"]

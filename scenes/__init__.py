@@ -1,0 +1,1 @@
+"""Scene files shipped with mpswarp (TOML)."""
