@@ -23,7 +23,7 @@ from .kernels.common import (
     STATUS_NAN_STEP,
 )
 from .model import Model
-from .particles import FLUID, KIND_NAMES, RETIRED
+from .particles import FLUID, KIND_NAMES, RETIRED, Particles
 from .scene import Scene, resolve_scene
 from .solver import Solver
 
@@ -62,6 +62,7 @@ class Simulation:
         grid: Override the scene's neighbour grid (``"dense"`` or ``"hash"``).
         search: Override the scene's neighbour loop.
         use_graph: Replay the step as a CUDA graph (CUDA only); default True on CUDA.
+        particles: Initial particles to use instead of the scene's lattice (fluid first).
 
     Example:
         >>> sim = Simulation("dam_break_2d", device="cpu")
@@ -70,9 +71,10 @@ class Simulation:
     """
 
     def __init__(self, scene: Scene | str | Path | None = None, device: str | None = None,
-                 grid: str | None = None, search: str | None = None, use_graph: bool | None = None):
+                 grid: str | None = None, search: str | None = None, use_graph: bool | None = None,
+                 particles: Particles | None = None):
         self.scene = resolve_scene(scene)
-        self.model = Model(self.scene, device)
+        self.model = Model(self.scene, device, particles=particles)
         self.solver = Solver(self.model, grid=grid, search=search)
         self.device = self.model.device
         self.dt = self.model.dt

@@ -93,27 +93,27 @@ class Solver:
         predict.u, predict.x_star, predict.u_star = state_in.particle_u, self.x_star, self.u_star
         predict.status, predict.dt = self.status, dt
         if self.viscous:
-            self._gather("viscosity", state_in.particle_x, predict)  # eqs. 7 and 6
+            self.gather("viscosity", state_in.particle_x, predict)  # eqs. 7 and 6
         else:
             wp.launch(integrate.predict, dim=m.particle_count, device=m.device,  # eq. 6, nu = 0
                       inputs=[state_in.particle_x, m.particle_kind, m.constants, predict])
         density = DensityData()
         density.n, density.p = state_out.particle_n, state_out.particle_p
-        self._gather("density", self.x_star, density)  # eqs. 9 and 8
+        self.gather("density", self.x_star, density)  # eqs. 9 and 8
         if self.pmin:
             pmin = PminData()
             pmin.p, pmin.p_min = state_out.particle_p, self.p_min
-            self._gather("pmin", self.x_star, pmin)
+            self.gather("pmin", self.x_star, pmin)
         grad = GradientData()
         grad.p, grad.p_min, grad.u_star = state_out.particle_p, self.p_min, self.u_star
         grad.x_ref, grad.x_out, grad.u_out = state_in.particle_x, x_corr, u_corr
         grad.status, grad.dt = self.status, dt
-        self._gather("gradient", self.x_star, grad)  # eqs. 10 and 11
+        self.gather("gradient", self.x_star, grad)  # eqs. 10 and 11
         if self.collision:
             col = CollisionData()
             col.kind, col.u = m.particle_kind, u_corr
             col.x_out, col.u_out, col.dt = state_out.particle_x, state_out.particle_u, dt
-            self._gather("collision", x_corr, col)  # METHOD.md step 6
+            self.gather("collision", x_corr, col)  # METHOD.md step 6
         wp.launch(grid_kernels.advance_step_counter, dim=1, inputs=[self.status], device=m.device)
 
     def build_grid(self, x: wp.array) -> None:
@@ -132,7 +132,8 @@ class Solver:
         else:
             self.hash_grid.build(x, m.cell_size)
 
-    def _gather(self, name: str, x: wp.array, data) -> None:
+    def gather(self, name: str, x: wp.array, data) -> None:
+        """Launch neighbour pass ``name`` over positions x (a grid for x must have been built)."""
         m = self.model
         dim = m.cell_count if self.search == "cell-loop" else m.particle_count
         wp.launch(self.kernels[name], dim=dim, device=m.device,
@@ -144,7 +145,7 @@ class Solver:
         self.build_grid(x)
         data = CountData()
         data.count = self.neighbor_count
-        self._gather("count", x, data)
+        self.gather("count", x, data)
         return self.neighbor_count.numpy()
 
     def read_status(self) -> np.ndarray:

@@ -1,0 +1,65 @@
+"""2D dam break against Martin & Moyce (1952), and agreement of grids, loops and devices."""
+
+import csv
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import mpswarp
+from conftest import small_scene
+
+A = 0.146  # column width [m], dam_break_2d
+DATA = Path(__file__).parent / "data" / "martin_moyce_1952.csv"
+
+
+def martin_moyce(series="a225"):
+    with open(DATA) as f:
+        rows = [r for r in csv.DictReader(line for line in f if not line.startswith("#"))]
+    return [(float(r["T_star"]), float(r["Z_star"])) for r in rows if r["series"] == series]
+
+
+def surge_front(sim):
+    """Z / a: the furthest fluid particle's leading edge (centre + l0/2), from the back wall x = 0."""
+    x = sim.fluid_positions()[sim.snapshot().active]
+    return (x[:, 0].max() + 0.5 * sim.model.l0) / A
+
+
+def test_surge_front_against_martin_moyce(device):
+    """Z/a(T*) within 15 % of experiment for 0.8 <= T* <= 2.5, T* = t sqrt(2 g / a), at a / l0 = 20.
+
+    The a = 2.25 in series, interpolated linearly between its points, every 0.15 in T*.
+    """
+    sim = mpswarp.Simulation(small_scene(particle_spacing=A / 20), device=device)
+    t_scale = math.sqrt(2 * 9.8 / A)
+    t_exp, z_exp = np.array(martin_moyce("a225")).T
+    for t_star in np.arange(0.85, 2.51, 0.15):
+        sim.advance_to(t_star / t_scale)
+        z, ref = surge_front(sim), np.interp(t_star, t_exp, z_exp)
+        assert abs(z - ref) / ref < 0.15, (t_star, z, ref)
+    assert sim.retired_count == 0
+
+
+def trajectory(device, grid, search, steps=40):
+    sim = mpswarp.Simulation(small_scene(particle_spacing=A / 10), device=device, grid=grid, search=search)
+    sim.step(steps)
+    return sim.fluid_positions(), sim.fluid_velocities(), sim.model.l0
+
+
+@pytest.mark.parametrize("grid,search", [("hash", "particle-loop"), ("dense", "cell-loop"), ("dense", "all-pairs")])
+def test_grids_and_loops_agree(grid, search, device):
+    """Every neighbour source and loop order gives the dense particle loop's trajectory to float32 rounding."""
+    x_ref, u_ref, l0 = trajectory(device, "dense", "particle-loop")
+    x, u, _ = trajectory(device, grid, search)
+    assert np.abs(x - x_ref).max() < 1e-5 * l0
+    assert np.abs(u - u_ref).max() < 1e-3 * np.abs(u_ref).max()
+
+
+@pytest.mark.cuda
+def test_cpu_and_cuda_agree(cuda_device):
+    """The same scene on the CPU and on cuda:0 (graph replay) follows the same trajectory."""
+    x_cpu, u_cpu, l0 = trajectory("cpu", "dense", "particle-loop")
+    x_gpu, u_gpu, _ = trajectory(cuda_device, "dense", "particle-loop")
+    assert np.abs(x_gpu - x_cpu).max() < 1e-4 * l0
+    assert np.abs(u_gpu - u_cpu).max() < 1e-3 * np.abs(u_cpu).max()

@@ -1,0 +1,138 @@
+"""The MPS operators on random particle sets against an independent float64 all-pairs sum.
+
+References (METHOD.md): n_i = sum_{j != i} w(r_ij); <lap u>_i = 2d / (lambda0 n0) sum (u_j - u_i) w;
+<grad P>_i = d / n0 sum (P_j + P_i) / r^2 r_ij w (or P_j - P_min,i), with w = re/r - 1 for r < re.
+Written in numpy from the equations, sharing no code with the kernels.
+"""
+
+import dataclasses
+
+import numpy as np
+import pytest
+import warp as wp
+
+import mpswarp
+from mpswarp.kernels.passes import CountData, DensityData, GradientData, PminData, PredictData
+from mpswarp.particles import DUMMY, FLUID, WALL, Particles
+
+CONFIGS = [("dense", "particle-loop"), ("dense", "cell-loop"), ("hash", "particle-loop"), ("dense", "all-pairs")]
+
+
+def random_particles(dim, l0, n_side, seed):
+    """A jittered lattice (so no pair is closer than 0.3 l0), a random fifth walls, a tenth dummies."""
+    rng = np.random.default_rng(seed)
+    axes = [np.arange(n_side)] * dim
+    sites = np.stack([g.ravel() for g in np.meshgrid(*axes, indexing="ij")], axis=1).astype(np.float64)
+    pos = np.zeros((len(sites), 3))
+    pos[:, :dim] = (sites + 0.5 + rng.uniform(-0.35, 0.35, sites.shape)) * l0
+    kinds = rng.choice([FLUID, WALL, DUMMY], size=len(pos), p=[0.7, 0.2, 0.1]).astype(np.int32)
+    order = np.argsort(kinds, kind="stable")  # fluid first
+    vel = np.zeros_like(pos)
+    vel[:, :dim] = rng.normal(size=(len(pos), dim))
+    return pos[order], vel[order], kinds[order]
+
+
+def make_solver(dim, grid, search, device, gradient="symmetric", seed=1):
+    l0 = 0.01
+    n_side = 24 if dim == 2 else 9
+    size = [n_side * l0] * dim
+    gravity = [0.0] * dim
+    scene = mpswarp.Scene(
+        name="random", dimension=dim, particle_spacing=l0,
+        physics=mpswarp.Physics(gravity=gravity, density=1.0, kinematic_viscosity=1.0, sound_speed=1.0,
+                                sound_speed_factor=None, pressure_gradient=gradient),
+        numerics=mpswarp.Numerics(grid=grid, search=search, time_step=1e-4, output_fps=1.0),
+        tank=mpswarp.Tank(min=[0.0] * dim, max=size, headroom=0.0),
+        fluid=[mpswarp.FluidBlock(min=[0.0] * dim, max=size)],
+    )
+    pos, vel, kinds = random_particles(dim, l0, n_side, seed)
+    model = mpswarp.Model(scene, device=device, particles=Particles(pos.astype(np.float32), vel.astype(np.float32), kinds))
+    return mpswarp.Solver(model), pos.astype(np.float32).astype(np.float64), vel.astype(np.float32).astype(np.float64), kinds
+
+
+def brute_force(pos, kinds, re, mask_j):
+    """Pairs (i, j), j != i, r < re, with j's kind in mask_j: r_ij = x_j - x_i and w."""
+    diff = pos[None, :, :] - pos[:, None, :]
+    r = np.sqrt((diff**2).sum(-1))
+    ok = (r < re) & (r > 0) & np.isin(kinds, mask_j)[None, :]
+    np.fill_diagonal(ok, False)
+    w = np.where(ok, re / np.where(ok, r, 1.0) - 1.0, 0.0)
+    return diff, r, ok, w
+
+
+@pytest.mark.parametrize("grid,search", CONFIGS)
+@pytest.mark.parametrize("dim", [2, 3])
+def test_neighbor_sets_and_number_density(dim, grid, search, device):
+    solver, pos, _, kinds = make_solver(dim, grid, search, device)
+    m = solver.model
+    x = wp.array(pos.astype(np.float32), dtype=wp.vec3, device=device)
+    _, _, ok, w = brute_force(pos, kinds, m.re, [FLUID, WALL, DUMMY])
+
+    count = solver.count_neighbors(x)
+    np.testing.assert_array_equal(count, ok.sum(1))
+
+    n = wp.zeros(m.particle_count, dtype=float, device=device)
+    data = DensityData()
+    data.n, data.p = n, wp.zeros_like(n)
+    solver.gather("density", x, data)
+    target = np.isin(kinds, [FLUID, WALL])
+    np.testing.assert_allclose(n.numpy()[target], w.sum(1)[target], rtol=2e-5, atol=1e-5)
+    assert np.all(n.numpy()[~target] == 0.0)  # dummies are never targets
+
+
+@pytest.mark.parametrize("grid,search", CONFIGS)
+@pytest.mark.parametrize("dim", [2, 3])
+def test_laplacian(dim, grid, search, device):
+    """With nu = 1, g = 0, dt = 1 the viscosity pass returns u* - u = <lap u>."""
+    solver, pos, vel, kinds = make_solver(dim, grid, search, device)
+    m = solver.model
+    x = wp.array(pos.astype(np.float32), dtype=wp.vec3, device=device)
+    u = wp.array(vel.astype(np.float32), dtype=wp.vec3, device=device)
+    solver.build_grid(x)
+    data = PredictData()
+    data.u, data.x_star, data.u_star = u, wp.zeros_like(x), wp.zeros_like(u)
+    data.status, data.dt = solver.status, 1.0
+    solver.gather("viscosity", x, data)
+    lap = data.u_star.numpy() - vel
+    _, _, ok, w = brute_force(pos, kinds, m.re, [FLUID, WALL])
+    ref = 2 * dim / (m.lambda0 * m.n0) * ((vel[None, :, :] - vel[:, None, :]) * w[..., None]).sum(1)
+    fluid = kinds == FLUID
+    scale = np.abs(ref[fluid]).max()
+    np.testing.assert_allclose(lap[fluid], ref[fluid], rtol=1e-4, atol=2e-5 * scale)
+
+
+@pytest.mark.parametrize("gradient", ["symmetric", "pmin"])
+@pytest.mark.parametrize("grid,search", CONFIGS)
+@pytest.mark.parametrize("dim", [2, 3])
+def test_pressure_gradient(dim, grid, search, gradient, device):
+    """With rho = 1, dt = 1 and u* = 0 the gradient pass returns u_new = -<grad P>."""
+    solver, pos, _, kinds = make_solver(dim, grid, search, device, gradient=gradient)
+    m = solver.model
+    rng = np.random.default_rng(7)
+    p = rng.uniform(0.0, 100.0, m.particle_count)
+    x = wp.array(pos.astype(np.float32), dtype=wp.vec3, device=device)
+    pw = wp.array(p.astype(np.float32), dtype=float, device=device)
+    p = p.astype(np.float32).astype(np.float64)
+    solver.build_grid(x)
+    pmin = wp.zeros(m.particle_count, dtype=float, device=device)
+    if gradient == "pmin":
+        d = PminData()
+        d.p, d.p_min = pw, pmin
+        solver.gather("pmin", x, d)
+    data = GradientData()
+    data.p, data.p_min, data.u_star, data.x_ref = pw, pmin, wp.zeros_like(x), x
+    data.x_out, data.u_out, data.status, data.dt = wp.zeros_like(x), wp.zeros_like(x), solver.status, 1.0
+    solver.gather("gradient", x, data)
+    grad = -data.u_out.numpy()
+
+    diff, r, ok, w = brute_force(pos, kinds, m.re, [FLUID, WALL])
+    if gradient == "symmetric":
+        dp = p[None, :] + p[:, None]
+    else:
+        p_min = np.minimum(p, np.where(ok, p[None, :], np.inf).min(1))
+        dp = p[None, :] - p_min[:, None]
+    coef = np.where(ok, dp * w / np.where(ok, r, 1.0) ** 2, 0.0)
+    ref = dim / m.n0 * (coef[..., None] * diff).sum(1)
+    fluid = kinds == FLUID
+    scale = np.abs(ref[fluid]).max()
+    np.testing.assert_allclose(grad[fluid], ref[fluid], rtol=1e-4, atol=2e-5 * scale)
