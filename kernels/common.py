@@ -50,6 +50,7 @@ class Constants:
     inv_n0: float
     lambda0: float
     coincident2: float
+    r_cap: float  # w and the gradient's w / r^2 are taken at max(r, r_cap) [m]; 0: exact
     rho: float
     inv_rho: float
     pressure_coeff: float  # c^2 rho / n0 [Pa]
@@ -59,6 +60,7 @@ class Constants:
     gravity: wp.vec3
     gradient_form: int
     collision2: float  # (collision distance)^2 [m^2]
+    collision_reach: float  # collision distance + 0.2 l0: how far the collision pass must look [m]
     restitution: float
     margin2: float  # (0.2 l0)^2: the displacement a step may make before the grid is stale
     box_lo: wp.vec3

@@ -25,6 +25,7 @@ def bin_particles(
     c: Constants,
     g: NeighborGrid,
     sentinel: int,
+    ids: wp.array[wp.int32],
     kind: wp.array[wp.int32],
     cell_key: wp.array[wp.int32],
     sorted_index: wp.array[wp.int32],
@@ -43,11 +44,11 @@ def bin_particles(
         )
         if not finite:
             wp.atomic_add(status, STATUS_NAN_COUNT, 1)
-            wp.atomic_min(status, STATUS_NAN_PARTICLE, i)
+            wp.atomic_min(status, STATUS_NAN_PARTICLE, ids[i])
             wp.atomic_min(status, STATUS_NAN_STEP, status[STATUS_STEP])
         elif not inside:
             wp.atomic_add(status, STATUS_ESCAPED_COUNT, 1)
-            wp.atomic_min(status, STATUS_ESCAPED_PARTICLE, i)
+            wp.atomic_min(status, STATUS_ESCAPED_PARTICLE, ids[i])
             wp.atomic_min(status, STATUS_ESCAPED_STEP, status[STATUS_STEP])
         if not (finite and inside):
             # Out of every neighbour sum from now on; the host decides whether that is an error.
@@ -68,19 +69,82 @@ def bin_particles(
 def cell_bounds(
     cell_key: wp.array[wp.int32],
     count: int,
-    cells: int,
     cell_start: wp.array[wp.int32],
 ):
-    """cell_start[c] = first sorted slot whose key is >= c, for c in [0, cells] (a lower bound)."""
-    k = wp.tid()  # 0 .. count inclusive
-    prev = int(-1)
-    if k > 0:
-        prev = cell_key[k - 1]
-    cur = cells
-    if k < count:
-        cur = wp.min(cell_key[k], cells)
-    for cell in range(prev + 1, cur + 1):
-        cell_start[cell] = k
+    """cell_start[c] = first sorted slot whose key is >= c, for c in [0, cells] (a lower bound).
+
+    One thread per cell, a binary search over the sorted keys: O(log N) each, however large the
+    empty regions of the box (a per-particle fill would walk them serially).
+    """
+    cell = wp.tid()
+    lo = int(0)
+    hi = count
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if cell_key[mid] < cell:
+            lo = mid + 1
+        else:
+            hi = mid
+    cell_start[cell] = lo
+
+
+@wp.kernel
+def permute_to_cells(
+    order: wp.array[wp.int32],
+    x: wp.array[wp.vec3],
+    u: wp.array[wp.vec3],
+    kind: wp.array[wp.int32],
+    ids: wp.array[wp.int32],
+    x_sorted: wp.array[wp.vec3],
+    u_sorted: wp.array[wp.vec3],
+    kind_sorted: wp.array[wp.int32],
+    ids_sorted: wp.array[wp.int32],
+    x_fixed_a: wp.array[wp.vec3],
+    x_fixed_b: wp.array[wp.vec3],
+    x_fixed_c: wp.array[wp.vec3],
+    u_fixed_a: wp.array[wp.vec3],
+    u_fixed_b: wp.array[wp.vec3],
+    u_fixed_c: wp.array[wp.vec3],
+):
+    """Gather the particles into cell order, so that a cell's neighbours are contiguous in memory.
+
+    Particles that no pass moves (walls, dummies, retired) are written into the step's other
+    position and velocity buffers too (at rest), since their slots change with every sort.
+    """
+    k = wp.tid()
+    src = order[k]
+    xk = x[src]
+    kk = kind[src]
+    x_sorted[k] = xk
+    kind_sorted[k] = kk
+    ids_sorted[k] = ids[src]
+    if kk == FLUID:
+        u_sorted[k] = u[src]
+    else:
+        zero = wp.vec3(0.0)
+        u_sorted[k] = zero
+        x_fixed_a[k] = xk
+        x_fixed_b[k] = xk
+        x_fixed_c[k] = xk
+        u_fixed_a[k] = zero
+        u_fixed_b[k] = zero
+        u_fixed_c[k] = zero
+    # The passes read neighbours through the order array: in cell order it is the identity.
+    order[k] = k
+
+
+@wp.kernel
+def scatter_by_id(
+    x: wp.array[wp.vec3],
+    ids: wp.array[wp.int32],
+    count: int,
+    out: wp.array[wp.vec3],
+):
+    """out[id] = x[slot] for the first ``count`` ids: positions back in the scene's particle order."""
+    k = wp.tid()
+    i = ids[k]
+    if i < count:
+        out[i] = x[k]
 
 
 @wp.kernel

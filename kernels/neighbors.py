@@ -46,13 +46,18 @@ class NeighborGrid:
     origin: wp.vec3
     inv_cell: float
     dims: wp.vec3i
+    cell_lanes: int  # threads per cube in the cell loop
 
 
 class PassSpec:
     """One neighbour pass: its data struct, accumulator type, funcs and particle masks."""
 
-    def __init__(self, name, data_type, acc_type, init, pair, finish, targets, sources):
+    def __init__(self, name, data_type, acc_type, init, pair, finish, targets, sources, short_range=False):
         self.name = name
+        # A short-range pass (the collision model) only needs neighbours within the collision
+        # distance: the cells it reads are those within that distance plus the margin, mostly
+        # 2 per axis instead of 3.
+        self.short_range = short_range
         self.data_type = data_type
         self.acc_type = acc_type
         self.init = init
@@ -75,7 +80,7 @@ PASSES = (
     PassSpec("gradient", passes.GradientData, wp.vec3, passes.gradient_init,
              passes.gradient_pair, passes.gradient_finish, MASK_FLUID, MASK_FLUID_WALL),
     PassSpec("collision", passes.CollisionData, wp.vec3, passes.collision_init,
-             passes.collision_pair, passes.collision_finish, MASK_FLUID, MASK_FLUID_WALL),
+             passes.collision_pair, passes.collision_finish, MASK_FLUID, MASK_FLUID_WALL, short_range=True),
     PassSpec("count", passes.CountData, int, passes.count_init,
              passes.count_pair, passes.count_finish, MASK_PRESENT, MASK_PRESENT),
 )
@@ -98,11 +103,14 @@ def _make_visit(spec):
         j: int,
         acc: acc_type,
     ) -> acc_type:
-        if j != i and in_mask(kind[j], sources):
+        if j != i:
             xij = x[j] - xi
             r2 = wp.dot(xij, xij)
+            # Distance first: most candidates of the 3^d stencil lie beyond re, and their kind
+            # need not be loaded at all.
             if r2 < c.re2 and r2 > c.coincident2:
-                return pair(c, d, i, j, xij, r2, acc)
+                if in_mask(kind[j], sources):
+                    return pair(c, d, i, j, xij, r2, acc)
         return acc
 
     return visit
@@ -111,6 +119,7 @@ def _make_visit(spec):
 def _make_process(spec, grid):
     """The per-particle body of a pass: gather over i's neighbours, then finish."""
     visit = _make_visit(spec)
+    short_range = spec.short_range
     init = spec.init
     finish = spec.finish
     data_type = spec.data_type
@@ -124,17 +133,19 @@ def _make_process(spec, grid):
         ):
             xi = x[i]
             acc = init(c, d, i)
-            # i's cell from its current position; only j's drift since the build uses the margin.
-            q = (xi - g.origin) * g.inv_cell
-            cx = int(wp.floor(q[0]))
-            cy = int(wp.floor(q[1]))
-            cz = int(wp.floor(q[2]))
-            x0 = wp.max(cx - 1, 0)
-            x1 = wp.min(cx + 1, g.dims[0] - 1)
-            y0 = wp.max(cy - 1, 0)
-            y1 = wp.min(cy + 1, g.dims[1] - 1)
-            z0 = wp.max(cz - 1, 0)
-            z1 = wp.min(cz + 1, g.dims[2] - 1)
+            # The cells within reach of i's current position; only j's drift since the build
+            # needs the margin, so reach = re + 0.2 l0 is one cell side: 3 cells per axis.
+            reach = g.query_radius
+            if wp.static(short_range):
+                reach = c.collision_reach
+            lo = (xi - wp.vec3(reach) - g.origin) * g.inv_cell
+            hi = (xi + wp.vec3(reach) - g.origin) * g.inv_cell
+            x0 = wp.max(int(wp.floor(lo[0])), 0)
+            x1 = wp.min(int(wp.floor(hi[0])), g.dims[0] - 1)
+            y0 = wp.max(int(wp.floor(lo[1])), 0)
+            y1 = wp.min(int(wp.floor(hi[1])), g.dims[1] - 1)
+            z0 = wp.max(int(wp.floor(lo[2])), 0)
+            z1 = wp.min(int(wp.floor(hi[2])), g.dims[2] - 1)
             if x0 <= x1:
                 for kz in range(z0, z1 + 1):
                     for ky in range(y0, y1 + 1):
@@ -152,7 +163,10 @@ def _make_process(spec, grid):
         ):
             xi = x[i]
             acc = init(c, d, i)
-            query = wp.hash_grid_query(g.hash_id, xi, g.query_radius)
+            reach = g.query_radius
+            if wp.static(short_range):
+                reach = c.collision_reach
+            query = wp.hash_grid_query(g.hash_id, xi, reach)
             j = int(0)
             while wp.hash_grid_query_next(query, j):
                 acc = visit(c, d, x, kind, i, xi, j, acc)
@@ -202,11 +216,18 @@ def _make_kernel(spec, grid, search, module):
             g: NeighborGrid, x: wp.array[wp.vec3], kind: wp.array[wp.int32], c: Constants,
             d: data_type,
         ):
-            cell = wp.tid()
-            for k in range(g.cell_start[cell], g.cell_start[cell + 1]):
+            # A group of cell_lanes threads per cube (one thread on the CPU): the lanes take the
+            # cube's particles in turn, and all of them read the same neighbour cubes, which on a
+            # GPU the group's warp then shares through L1 instead of fetching them per particle.
+            t = wp.tid()
+            cell = t // g.cell_lanes
+            k = g.cell_start[cell] + t - cell * g.cell_lanes
+            end = g.cell_start[cell + 1]
+            while k < end:
                 i = g.sorted_index[k]
                 if in_mask(kind[i], targets):
                     process(g, x, kind, c, d, i)
+                k += g.cell_lanes
 
     else:
         raise ValueError(f"unknown search {search!r}; expected one of {SEARCHES}")

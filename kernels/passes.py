@@ -21,11 +21,11 @@ from .common import (
 
 
 @wp.func
-def flag_margin(status: wp.array(dtype=wp.int32), i: int, disp2: float, margin2: float):
+def flag_margin(status: wp.array(dtype=wp.int32), particle_id: int, disp2: float, margin2: float):
     """Record a particle that moved further than the grid margin since the grid was built."""
     if disp2 > margin2:
         wp.atomic_add(status, STATUS_MARGIN_COUNT, 1)
-        wp.atomic_min(status, STATUS_MARGIN_PARTICLE, i)
+        wp.atomic_min(status, STATUS_MARGIN_PARTICLE, particle_id)
         wp.atomic_min(status, STATUS_MARGIN_STEP, status[STATUS_STEP])
 
 
@@ -35,6 +35,7 @@ def flag_margin(status: wp.array(dtype=wp.int32), i: int, disp2: float, margin2:
 @wp.struct
 class PredictData:
     u: wp.array(dtype=wp.vec3)
+    ids: wp.array(dtype=wp.int32)
     x_star: wp.array(dtype=wp.vec3)
     u_star: wp.array(dtype=wp.vec3)
     status: wp.array(dtype=wp.int32)
@@ -48,7 +49,7 @@ def predict_particle(c: Constants, d: PredictData, i: int, xi: wp.vec3, lap_u: w
     step = u_star * d.dt
     d.u_star[i] = u_star
     d.x_star[i] = xi + step
-    flag_margin(d.status, i, wp.dot(step, step), c.margin2)
+    flag_margin(d.status, d.ids[i], wp.dot(step, step), c.margin2)
 
 
 @wp.func
@@ -60,7 +61,7 @@ def viscosity_init(c: Constants, d: PredictData, i: int) -> wp.vec3:
 def viscosity_pair(
     c: Constants, d: PredictData, i: int, j: int, xij: wp.vec3, r2: float, acc: wp.vec3
 ) -> wp.vec3:
-    return acc + (d.u[j] - d.u[i]) * weight(wp.sqrt(r2), c.re)
+    return acc + (d.u[j] - d.u[i]) * weight(wp.max(wp.sqrt(r2), c.r_cap), c.re)
 
 
 @wp.func
@@ -86,7 +87,7 @@ def density_init(c: Constants, d: DensityData, i: int) -> float:
 def density_pair(
     c: Constants, d: DensityData, i: int, j: int, xij: wp.vec3, r2: float, acc: float
 ) -> float:
-    return acc + weight(wp.sqrt(r2), c.re)
+    return acc + weight(wp.max(wp.sqrt(r2), c.r_cap), c.re)
 
 
 @wp.func
@@ -129,6 +130,7 @@ class GradientData:
     p_min: wp.array(dtype=float)
     u_star: wp.array(dtype=wp.vec3)
     x_ref: wp.array(dtype=wp.vec3)
+    ids: wp.array(dtype=wp.int32)
     x_out: wp.array(dtype=wp.vec3)
     u_out: wp.array(dtype=wp.vec3)
     status: wp.array(dtype=wp.int32)
@@ -149,7 +151,10 @@ def gradient_pair(
         dp = d.p[j] + d.p[i]
     else:
         dp = d.p[j] - d.p_min[i]
-    return acc + xij * (dp * weight(wp.sqrt(r2), c.re) / r2)
+    # Near-coincident pairs: w / r^2 -> w(r_cap) / (r r_cap) keeps the push bounded as r -> 0.
+    r = wp.sqrt(r2)
+    r_w = wp.max(r, c.r_cap)
+    return acc + xij * (dp * weight(r_w, c.re) / (r * r_w))
 
 
 @wp.func
@@ -159,7 +164,7 @@ def gradient_finish(c: Constants, d: GradientData, i: int, xi: wp.vec3, acc: wp.
     d.u_out[i] = d.u_star[i] + du
     d.x_out[i] = x_new
     disp = x_new - d.x_ref[i]
-    flag_margin(d.status, i, wp.dot(disp, disp), c.margin2)
+    flag_margin(d.status, d.ids[i], wp.dot(disp, disp), c.margin2)
 
 
 # --- Step 6: short-range collision (METHOD.md, step 6) --------------------------------------

@@ -13,6 +13,7 @@ from .model import Model, State
 from .particles import DUMMY, FLUID, RETIRED, WALL, count_particles, generate_particles, lattice_constants
 from .scene import (
     FluidBlock,
+    FluidParticle,
     Numerics,
     Obstacle,
     Physics,
@@ -34,6 +35,7 @@ __all__ = [
     "RETIRED",
     "WALL",
     "FluidBlock",
+    "FluidParticle",
     "Frame",
     "Model",
     "Numerics",

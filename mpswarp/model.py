@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import os
+import warnings
 
 import numpy as np
 import warp as wp
@@ -36,7 +37,12 @@ class State:
         particle_u: Velocities [m/s].
         particle_n: Number density n* of the last step [1].
         particle_p: Pressure of the last step [Pa].
+        particle_kind: Kind of each slot (0 fluid, 1 wall, 2 dummy, 3 retired).
+        particle_id: The scene's index of the particle in each slot. The dense grid keeps the
+            particles in cell order, so slots and ids differ after the first step.
     """
+
+    ARRAYS = ("particle_x", "particle_u", "particle_n", "particle_p", "particle_kind", "particle_id")
 
     def __init__(self, model: Model):
         dev = model.device
@@ -44,9 +50,11 @@ class State:
         self.particle_u = wp.array(model.initial_u, dtype=wp.vec3, device=dev)
         self.particle_n = wp.zeros(model.particle_count, dtype=float, device=dev)
         self.particle_p = wp.zeros(model.particle_count, dtype=float, device=dev)
+        self.particle_kind = wp.array(model.initial_kind, dtype=wp.int32, device=dev)
+        self.particle_id = wp.array(np.arange(model.particle_count, dtype=np.int32), dtype=wp.int32, device=dev)
 
     def assign(self, other: State) -> None:
-        for name in ("particle_x", "particle_u", "particle_n", "particle_p"):
+        for name in self.ARRAYS:
             wp.copy(getattr(self, name), getattr(other, name))
 
 
@@ -64,7 +72,7 @@ class Model:
         dt: Time step [s].
         sound_speed: Artificial sound speed c [m/s].
         particle_count, fluid_count: Particle numbers (fluid particles come first).
-        particle_kind: Device array of kinds (0 fluid, 1 wall, 2 dummy, 3 retired).
+        particle_kind: Device array of the initial kinds, in the scene's order (diagnostics).
         box_lo, box_hi: The simulation box (tank, walls and headroom) [m], 3 components.
         cell_size: Neighbour cell side re + 0.2 l0 [m].
         grid_dims: Cells per axis (1 along z in 2D).
@@ -74,6 +82,9 @@ class Model:
     def __init__(self, scene: Scene, device: str | wp.context.Device | None = None,
                  particles: Particles | None = None):
         scene.validate()
+        if scene.time_step_adaptation:
+            # Here, not in validate(): listing or loading a scene is not running it.
+            warnings.warn(scene.time_step_adaptation, stacklevel=2)
         self.scene = scene
         self.device = wp.get_device(device)
         d = self.dimension = scene.dimension
@@ -146,10 +157,11 @@ class Model:
         c.inv_n0 = 1.0 / self.n0
         c.lambda0 = self.lambda0
         c.coincident2 = (COINCIDENT_FRACTION * self.l0) ** 2
+        c.r_cap = s.numerics.weight_cap_over_l0 * self.l0
         c.rho = p.density
         c.inv_rho = 1.0 / p.density
         c.pressure_coeff = self.sound_speed**2 * p.density / self.n0
-        c.nu = p.kinematic_viscosity
+        c.nu = s.effective_viscosity  # physical plus artificial (alpha c l0)
         c.laplacian_coeff = 2.0 * self.dimension / (self.lambda0 * self.n0)
         c.gradient_coeff = self.dimension / self.n0
         g = np.zeros(3)
@@ -157,6 +169,7 @@ class Model:
         c.gravity = wp.vec3(*g)
         c.gradient_form = GRADIENT_PMIN if p.pressure_gradient == "pmin" else GRADIENT_SYMMETRIC
         c.collision2 = (p.collision_distance_over_l0 * self.l0) ** 2
+        c.collision_reach = (p.collision_distance_over_l0 + VELOCITY_COURANT_LIMIT) * self.l0
         c.restitution = p.restitution
         c.margin2 = (VELOCITY_COURANT_LIMIT * self.l0) ** 2
         c.box_lo = wp.vec3(*self.box_lo)

@@ -64,11 +64,14 @@ def _shell_count(inner: list[int], layers: int, dim: int) -> int:
 
 
 def count_particles(scene: Scene) -> ParticleCounts:
-    """Particle counts of a scene, computed without generating the particles."""
+    """Particle counts of a scene, computed without generating the particles (balls excepted)."""
     d, l0 = scene.dimension, scene.l0
     origin = scene.tank.min
-    fluid = 0
+    fluid = len(scene.particle)
     for b in scene.fluid:
+        if b.shape == "ball":
+            fluid += len(_fluid_sites(b, origin, l0, d))
+            continue
         fluid += math.prod(max(0, hi - lo) for lo, hi in
                            (_site_range(b.min[a], b.max[a], origin[a], l0) for a in range(d)))
     inner = _tank_shape(scene)
@@ -106,8 +109,20 @@ def _box_sites(lo_idx, hi_idx, dim):
     return np.stack([g.ravel() for g in grids], axis=1)
 
 
+def _fluid_sites(block, origin, l0: float, dim: int) -> np.ndarray:
+    """Lattice sites of a fluid block: its box, or the ball (ellipse) inscribed in the box."""
+    ranges = [_site_range(block.min[a], block.max[a], origin[a], l0) for a in range(dim)]
+    sites = _box_sites([r[0] for r in ranges], [r[1] for r in ranges], dim)
+    if block.shape == "ball":
+        centre = 0.5 * (np.asarray(block.min) + np.asarray(block.max))
+        radius = 0.5 * (np.asarray(block.max) - np.asarray(block.min))
+        x = np.asarray(origin) + (sites + 0.5) * l0
+        sites = sites[(((x - centre) / radius) ** 2).sum(axis=1) <= 1.0 + 1e-9]
+    return sites
+
+
 def generate_particles(scene: Scene) -> Particles:
-    """Fluid first (block by block), then wall particles, then dummy particles."""
+    """Fluid first (block by block, then the hand-placed particles), then wall particles, then dummy particles."""
     d, l0 = scene.dimension, scene.l0
     origin = np.asarray(scene.tank.min, dtype=np.float64)
     inner = np.asarray(_tank_shape(scene))
@@ -116,8 +131,7 @@ def generate_particles(scene: Scene) -> Particles:
 
     fluid_sites, fluid_vel = [], []
     for b in scene.fluid:
-        ranges = [_site_range(b.min[a], b.max[a], origin[a], l0) for a in range(d)]
-        sites = _box_sites([r[0] for r in ranges], [r[1] for r in ranges], d)
+        sites = _fluid_sites(b, origin, l0, d)
         fluid_sites.append(sites)
         v = np.zeros(3)
         if b.velocity:
@@ -146,7 +160,8 @@ def generate_particles(scene: Scene) -> Particles:
         wall_sites.append(sites[inward <= walls])
         dummy_sites.append(sites[(inward > walls) & (inward <= layers)])
 
-    groups = [(np.concatenate(fluid_sites), FLUID), (np.concatenate(wall_sites), WALL),
+    no_sites = np.zeros((0, d), dtype=np.int64)
+    groups = [(np.concatenate([no_sites, *fluid_sites]), FLUID), (np.concatenate(wall_sites), WALL),
               (np.concatenate(dummy_sites), DUMMY)]
     positions = np.zeros((sum(len(g) for g, _ in groups), 3), dtype=np.float64)
     kinds = np.empty(len(positions), dtype=np.int32)
@@ -157,5 +172,16 @@ def generate_particles(scene: Scene) -> Particles:
         start += len(sites)
     velocities = np.zeros_like(positions)
     nf = len(groups[0][0])
-    velocities[:nf] = np.concatenate(fluid_vel)
+    velocities[:nf] = np.concatenate([np.zeros((0, 3)), *fluid_vel])
+    if scene.particle:
+        # Hand-placed fluid particles go right after the lattice's, so that fluid still comes first.
+        extra_x = np.zeros((len(scene.particle), 3))
+        extra_u = np.zeros((len(scene.particle), 3))
+        for k, q in enumerate(scene.particle):
+            extra_x[k, :d] = q.position
+            if q.velocity:
+                extra_u[k, :d] = q.velocity
+        positions = np.insert(positions, nf, extra_x, axis=0)
+        velocities = np.insert(velocities, nf, extra_u, axis=0)
+        kinds = np.insert(kinds, nf, np.full(len(scene.particle), FLUID, dtype=np.int32))
     return Particles(positions.astype(np.float32), velocities.astype(np.float32), kinds)

@@ -20,6 +20,8 @@ GRADIENT_FORMS = ("symmetric", "pmin")
 GRIDS = ("dense", "hash")
 SEARCHES = ("particle-loop", "cell-loop", "all-pairs")
 ESCAPE_POLICIES = ("error", "retire")
+COURANT_POLICIES = ("error", "adapt")
+FLUID_SHAPES = ("box", "ball")
 VELOCITY_COURANT_LIMIT = 0.2  # u_max dt < 0.2 l0 (METHOD.md): also the grid's margin
 SOUND_COURANT_LIMIT = 1.0  # c dt < l0
 
@@ -44,6 +46,15 @@ class Physics:
     """Approaching pairs closer than this many l0 exchange normal velocity [1]. 0: no collision pass."""
     restitution: float = 0.2
     """Coefficient of restitution of the collision model [1]."""
+    artificial_viscosity: float = 0.0
+    """alpha in an artificial kinematic viscosity alpha c l0 added to the physical one [1].
+
+    The seed's scheme damps nothing, and its (P_i + P_j) w / r^2 gradient is not the derivative of
+    the number density's energy, so a still tank gains energy and never comes to rest (it keeps
+    moving at ~5 % of sqrt(2 g H)). alpha c l0 damps that and vanishes as l0 -> 0; it runs inside the
+    viscosity pass (no extra pass, nothing when 0). 0: off, the seed's scheme. 0.005 still leaves a
+    tank sloshing; 0.01 brings it to rest within ~2 s and gives the best dam-break front; 0.02 comes
+    to rest faster and slows the front (``benchmarks/accuracy.py``)."""
 
 
 @dataclass
@@ -52,6 +63,12 @@ class Numerics:
 
     re_over_l0: float = 2.1
     """Effective radius re in units of the particle spacing l0 [1]."""
+    weight_cap_over_l0: float = 0.0
+    """Pairs closer than this many l0 are weighted as if this far apart: w(max(r, r_cap)), and the
+    gradient's w / r^2 becomes w(r_cap) / (r r_cap), so both stay bounded as r -> 0 [1].
+    Particles placed almost on top of each other otherwise fly apart faster than the grid margin in
+    one step; 0.8 lets them separate over a few steps. Below 1, so a lattice is untouched. 0: the
+    exact w = re / r - 1."""
     courant_sound: float = 0.4
     """c dt / l0 used to choose dt; at most 1 [1]."""
     courant_velocity: float = 0.1
@@ -68,6 +85,10 @@ class Numerics:
     """Output frames per simulated second [1/s]: progress, USD frames and checks run at this rate."""
     escaped: str = "error"
     """A fluid particle leaving the simulation box: ``error`` stops the run, ``retire`` removes and counts it."""
+    on_courant_violation: str = "error"
+    """A ``time_step`` that breaks c dt < l0 or u_max dt < 0.2 l0: ``error`` refuses the scene (naming
+    the limit and the largest dt it allows); ``adapt`` lowers dt to the one ``courant_sound`` and
+    ``courant_velocity`` give (``Model`` warns, naming both; see ``Scene.time_step_adaptation``)."""
 
 
 @dataclass
@@ -94,6 +115,19 @@ class FluidBlock:
     """Lower corner [m]."""
     max: list[float] = field(default_factory=lambda: [0.25, 0.5])
     """Upper corner [m]."""
+    velocity: list[float] | None = None
+    """Initial velocity [m/s]; None: at rest."""
+    shape: str = "box"
+    """``box`` fills min..max; ``ball`` fills the disc (2D) or ball (3D) inscribed in it, an ellipse
+    where min..max is not a square."""
+
+
+@dataclass
+class FluidParticle:
+    """One fluid particle placed by hand, off the lattice (probes, the near-coincident hard case)."""
+
+    position: list[float] = field(default_factory=lambda: [0.0, 0.0])
+    """Position [m]; inside the tank, and it may sit on top of another particle."""
     velocity: list[float] | None = None
     """Initial velocity [m/s]; None: at rest."""
 
@@ -127,6 +161,8 @@ class Scene:
     """Fluid blocks; they may not overlap each other, the walls or obstacles."""
     obstacle: list[Obstacle] = field(default_factory=list)
     """Solid boxes inside the tank."""
+    particle: list[FluidParticle] = field(default_factory=list)
+    """Single fluid particles off the lattice, added after the fluid blocks' particles."""
 
     # -- derived quantities ---------------------------------------------------------------
     @property
@@ -145,9 +181,10 @@ class Scene:
     @property
     def fluid_height(self) -> float:
         """Height of the highest fluid above the tank floor [m]."""
-        if not self.fluid:
+        tops = [b.max[1] for b in self.fluid] + [q.position[1] + 0.5 * self.particle_spacing for q in self.particle]
+        if not tops:
             return 0.0
-        return max(b.max[1] for b in self.fluid) - self.tank.min[1]
+        return max(tops) - self.tank.min[1]
 
     @property
     def sound_speed(self) -> float:
@@ -160,7 +197,7 @@ class Scene:
     @property
     def expected_max_speed(self) -> float:
         """Free-fall speed from the top of the fluid to the floor plus any initial speed [m/s]."""
-        v0 = max((math.sqrt(sum(v * v for v in b.velocity)) for b in self.fluid if b.velocity),
+        v0 = max((math.sqrt(sum(v * v for v in b.velocity)) for b in [*self.fluid, *self.particle] if b.velocity),
                  default=0.0)
         return math.sqrt(2.0 * self.gravity_magnitude * max(self.fluid_height, 0.0)) + v0
 
@@ -171,17 +208,58 @@ class Scene:
         return max(1, int(math.floor(self.numerics.re_over_l0 + 1e-9)))
 
     @property
-    def time_step(self) -> float:
-        """dt [s]: the scene's, or the largest that both Courant numbers allow."""
+    def effective_viscosity(self) -> float:
+        """Kinematic viscosity the viscosity pass uses: physical plus artificial, nu + alpha c l0 [m^2/s]."""
+        p = self.physics
+        return p.kinematic_viscosity + p.artificial_viscosity * self.sound_speed * self.particle_spacing
+
+    @property
+    def courant_time_step(self) -> float:
+        """The largest dt that both Courant numbers (``courant_sound``, ``courant_velocity``) allow [s]."""
         n = self.numerics
-        if n.time_step is not None:
-            return n.time_step
         l0 = self.particle_spacing
         limits = [n.courant_sound * l0 / self.sound_speed]
         u = self.expected_max_speed
         if u > 0.0:
             limits.append(n.courant_velocity * l0 / u)
         return min(limits)
+
+    def courant_violation(self, dt: float) -> str | None:
+        """Which Courant limit (c dt < l0, u_max dt < 0.2 l0) a time step dt [s] breaks, in words; None if neither."""
+        l0, c, u = self.particle_spacing, self.sound_speed, self.expected_max_speed
+        if c * dt >= SOUND_COURANT_LIMIT * l0:
+            return (f"dt = {dt:g} s breaks the Courant limit c dt < l0: c dt / l0 = {c * dt / l0:.3g} "
+                    f"with c = {c:.4g} m/s (largest dt {l0 / c:.3g} s)")
+        if u * dt >= VELOCITY_COURANT_LIMIT * l0:
+            return (f"dt = {dt:g} s breaks the Courant limit u_max dt < 0.2 l0: u_max ~ {u:.3g} m/s "
+                    f"gives u dt / l0 = {u * dt / l0:.3g} (largest dt {VELOCITY_COURANT_LIMIT * l0 / u:.3g} s)")
+        return None
+
+    @property
+    def time_step(self) -> float:
+        """dt [s]: the scene's ``time_step`` (lowered to :attr:`courant_time_step` where it breaks a
+        Courant limit and ``on_courant_violation`` is ``adapt``), or :attr:`courant_time_step`."""
+        n = self.numerics
+        if n.time_step is None:
+            return self.courant_time_step
+        if n.on_courant_violation == "adapt" and self.courant_violation(n.time_step):
+            return min(n.time_step, self.courant_time_step)
+        return n.time_step
+
+    @property
+    def time_step_adaptation(self) -> str | None:
+        """Why and how ``on_courant_violation = "adapt"`` lowered the scene's time step; None if it did not.
+
+        :class:`mpswarp.Model` warns with it when it builds the scene.
+        """
+        n = self.numerics
+        if n.time_step is None or n.on_courant_violation != "adapt":
+            return None
+        broken = self.courant_violation(n.time_step)
+        if not broken:
+            return None
+        return (f"numerics.time_step: {broken}; adapted to dt = {self.time_step:.4g} s "
+                f"(numerics.on_courant_violation = 'adapt')")
 
     def with_overrides(self, **numerics: Any) -> Scene:
         """A copy with some ``numerics`` fields replaced (``grid="hash"``, ``end_time=0.1``)."""
@@ -196,7 +274,7 @@ class Scene:
 # -- loading ------------------------------------------------------------------------------
 
 _SECTIONS = {"physics": Physics, "numerics": Numerics, "tank": Tank}
-_LISTS = {"fluid": FluidBlock, "obstacle": Obstacle}
+_LISTS = {"fluid": FluidBlock, "obstacle": Obstacle, "particle": FluidParticle}
 
 
 def _build(cls, data: Any, where: str):
@@ -216,7 +294,11 @@ def scene_from_dict(data: dict, source: str = "scene") -> Scene:
     kwargs: dict[str, Any] = {}
     for key, value in data.items():
         if key in _SECTIONS:
-            kwargs[key] = _SECTIONS[key](**_build(_SECTIONS[key], value, key))
+            value = _build(_SECTIONS[key], value, key)
+            if key == "physics" and "sound_speed" in value and "sound_speed_factor" not in value:
+                # TOML has no None: a file that gives c itself unsets the factor's default.
+                value = {**value, "sound_speed_factor": None}
+            kwargs[key] = _SECTIONS[key](**value)
         elif key in _LISTS:
             if not isinstance(value, list):
                 raise SceneError(key, f"expected an array of tables ([[{key}]]), got {type(value).__name__}")
@@ -337,10 +419,19 @@ def _validate(s: Scene) -> None:
     _number(p.restitution, "physics.restitution", nonnegative=True)
     if p.restitution > 1.0:
         raise SceneError("physics.restitution", f"must be at most 1, got {p.restitution}")
+    _number(p.artificial_viscosity, "physics.artificial_viscosity", nonnegative=True)
+    if p.artificial_viscosity > 0.5:
+        # alpha c l0 dt / lambda0 stays far inside the explicit viscosity's stability limit below this.
+        raise SceneError("physics.artificial_viscosity",
+                         f"must be at most 0.5 (it is alpha in alpha c l0; ~0.02 damps the noise), got {p.artificial_viscosity}")
 
     _number(n.re_over_l0, "numerics.re_over_l0", positive=True)
     if not 1.0 < n.re_over_l0 <= 4.0:
         raise SceneError("numerics.re_over_l0", f"must lie in (1, 4], got {n.re_over_l0}")
+    _number(n.weight_cap_over_l0, "numerics.weight_cap_over_l0", nonnegative=True)
+    if n.weight_cap_over_l0 >= 1.0:
+        raise SceneError("numerics.weight_cap_over_l0",
+                         f"must be below 1 (a fraction of l0, so that a lattice's weights are exact), got {n.weight_cap_over_l0}")
     _number(n.courant_sound, "numerics.courant_sound", positive=True)
     if n.courant_sound > SOUND_COURANT_LIMIT:
         raise SceneError("numerics.courant_sound", f"breaks the Courant limit c dt < l0: {n.courant_sound} > 1")
@@ -355,6 +446,7 @@ def _validate(s: Scene) -> None:
     _number(n.end_time, "numerics.end_time", positive=True)
     _number(n.output_fps, "numerics.output_fps", positive=True)
     _choice(n.escaped, "numerics.escaped", ESCAPE_POLICIES)
+    _choice(n.on_courant_violation, "numerics.on_courant_violation", COURANT_POLICIES)
 
     tlo, thi = _box(t.min, t.max, "tank", d)
     _number(t.wall_layers, "tank.wall_layers", positive=True, integer=True)
@@ -367,7 +459,7 @@ def _validate(s: Scene) -> None:
             raise SceneError("tank.max", f"the tank is {thi[k] - tlo[k]:g} m along {'xyz'[k]}, "
                                          f"not a whole number of particle spacings (l0 = {l0:g} m)")
 
-    if not s.fluid:
+    if not s.fluid and not s.particle:
         raise SceneError("fluid", "the scene has no fluid block")
     eps = 1e-6 * l0
     boxes = []
@@ -376,6 +468,7 @@ def _validate(s: Scene) -> None:
         lo, hi = _box(b.min, b.max, where, d)
         if b.velocity is not None:
             _vector(b.velocity, f"{where}.velocity", d)
+        _choice(b.shape, f"{where}.shape", FLUID_SHAPES)
         for a in range(d):
             if lo[a] < tlo[a] - eps or hi[a] > thi[a] + eps:
                 raise SceneError(where, f"fluid outside the tank along {'xyz'[a]}: "
@@ -393,6 +486,16 @@ def _validate(s: Scene) -> None:
         for f, fb in enumerate(boxes):
             if _overlap((lo, hi), fb, d, eps):
                 raise SceneError(f"fluid[{f}]", f"overlaps the walls of obstacle[{k}]")
+    for k, q in enumerate(s.particle):
+        where = f"particle[{k}]"
+        x = _vector(q.position, f"{where}.position", d)
+        if q.velocity is not None:
+            _vector(q.velocity, f"{where}.velocity", d)
+        if not all(tlo[a] < x[a] < thi[a] for a in range(d)):
+            raise SceneError(f"{where}.position", f"outside the tank: {x}, tank {tlo} .. {thi} m")
+        for o, ob in enumerate(s.obstacle):
+            if all(ob.min[a] - 0.5 * l0 < x[a] < ob.max[a] + 0.5 * l0 for a in range(d)):
+                raise SceneError(f"{where}.position", f"inside the walls of obstacle[{o}]")
 
     if s.fluid_height <= 0.0 and p.sound_speed is None:
         raise SceneError("physics.sound_speed_factor", "needs fluid above the tank floor; give sound_speed")
@@ -400,18 +503,12 @@ def _validate(s: Scene) -> None:
         raise SceneError("physics.sound_speed_factor",
                          "derives c = k sqrt(2 g H) = 0 (no gravity): give sound_speed instead")
 
-    dt = s.time_step
     if n.time_step is not None:
         _number(n.time_step, "numerics.time_step", positive=True)
-        c = s.sound_speed
-        if c * dt >= SOUND_COURANT_LIMIT * l0:
+        broken = s.courant_violation(n.time_step)
+        if broken and n.on_courant_violation == "error":
             raise SceneError("numerics.time_step",
-                             f"dt = {dt:g} s breaks the Courant limit c dt < l0: "
-                             f"c dt / l0 = {c * dt / l0:.3g} with c = {c:.4g} m/s (largest dt {l0 / c:.3g} s)")
-        u = s.expected_max_speed
-        if u * dt >= VELOCITY_COURANT_LIMIT * l0:
-            raise SceneError("numerics.time_step",
-                             f"dt = {dt:g} s breaks the Courant limit u_max dt < 0.2 l0: "
-                             f"u_max ~ {u:.3g} m/s gives u dt / l0 = {u * dt / l0:.3g}")
+                             f"{broken}; lower it, or set numerics.on_courant_violation = 'adapt'")
+    dt = s.time_step
     if dt * n.output_fps > 1.0:
         raise SceneError("numerics.output_fps", f"a frame (1/{n.output_fps:g} s) is shorter than one step (dt = {dt:g} s)")

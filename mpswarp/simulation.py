@@ -22,6 +22,7 @@ from .kernels.common import (
     STATUS_NAN_PARTICLE,
     STATUS_NAN_STEP,
 )
+from .kernels.grid import scatter_by_id
 from .model import Model
 from .particles import FLUID, KIND_NAMES, RETIRED, Particles
 from .scene import Scene, resolve_scene
@@ -84,6 +85,7 @@ class Simulation:
         self.retired_count = 0
         self.use_graph = self.device.is_cuda if use_graph is None else bool(use_graph and self.device.is_cuda)
         self._graphs = None
+        self._device_fluid_x = None
 
     # -- properties ----------------------------------------------------------------------
     @property
@@ -154,7 +156,7 @@ class Simulation:
     # -- checks --------------------------------------------------------------------------
     def check(self) -> None:
         """Read the device's flags (one synchronisation) and stop on any problem they record."""
-        self.solver.check_positions(self.state.particle_x)
+        self.solver.check_positions(self.state)
         s = self.solver.read_status()
         if s[STATUS_NAN_COUNT]:
             i = int(s[STATUS_NAN_PARTICLE])
@@ -163,7 +165,7 @@ class Simulation:
                 f"(first: particle {i}); the run diverged: lower numerics.courant_sound or the sound speed")
         if s[STATUS_MARGIN_COUNT]:
             i = int(s[STATUS_MARGIN_PARTICLE])
-            x = self.state.particle_x.numpy()[i, : self.model.dimension]
+            x = self._by_id(self.state.particle_x)[i, : self.model.dimension]
             raise SimulationError(
                 f"step {s[STATUS_MARGIN_STEP]}: {s[STATUS_MARGIN_COUNT]} of {self.particle_count:,} particles "
                 f"moved more than the grid margin 0.2 l0 = {0.2 * self.model.l0:.4g} m within one step "
@@ -171,7 +173,7 @@ class Simulation:
         if s[STATUS_ESCAPED_COUNT]:
             i = int(s[STATUS_ESCAPED_PARTICLE])
             if self.scene.numerics.escaped == "error":
-                x = self.state.particle_x.numpy()[i, : self.model.dimension]
+                x = self._by_id(self.state.particle_x)[i, : self.model.dimension]
                 d = self.model.dimension
                 raise SimulationError(
                     f"step {s[STATUS_ESCAPED_STEP]}: {s[STATUS_ESCAPED_COUNT]} fluid particle(s) left the "
@@ -181,12 +183,21 @@ class Simulation:
             self.solver.clear_flags()
 
     # -- reading -------------------------------------------------------------------------
+    def _by_id(self, array: wp.array) -> np.ndarray:
+        """A state array on the host, in the scene's particle order (fluid first)."""
+        a = array.numpy()
+        if not self.solver.reorder:
+            return a.copy()
+        out = np.empty_like(a)
+        out[self.state.particle_id.numpy()] = a
+        return out
+
     def particle_kinds(self) -> np.ndarray:
         """Kinds of all particles: 0 fluid, 1 wall, 2 dummy, 3 retired (fluid that left the box)."""
-        return self.model.particle_kind.numpy()
+        return self._by_id(self.state.particle_kind)
 
     def _fluid(self, array: wp.array) -> np.ndarray:
-        a = array.numpy()[: self.fluid_count]
+        a = self._by_id(array)[: self.fluid_count]
         return a[:, : self.model.dimension] if a.ndim == 2 else a
 
     def fluid_positions(self) -> np.ndarray:
@@ -204,6 +215,29 @@ class Simulation:
     def fluid_number_densities(self) -> np.ndarray:
         """(N_fluid,) number densities n* of the last step [1]."""
         return self._fluid(self.state.particle_n)
+
+    def particle_positions(self) -> np.ndarray:
+        """(N, d) positions of all particles (fluid, wall, dummy) in the scene's order [m]."""
+        return self._by_id(self.state.particle_x)[:, : self.model.dimension]
+
+    def particle_pressures(self) -> np.ndarray:
+        """(N,) pressures of all particles in the scene's order (dummies: 0) [Pa]."""
+        p = self._by_id(self.state.particle_p)
+        p[self.model.initial_kind == 2] = 0.0
+        return p
+
+    def device_fluid_positions(self) -> wp.array:
+        """The fluid positions as a device array of vec3, in the scene's order (for drawing).
+
+        No host round trip: on CUDA a renderer can map this buffer directly. The array is reused
+        (overwritten) by the next call.
+        """
+        if self._device_fluid_x is None:
+            self._device_fluid_x = wp.zeros(self.fluid_count, dtype=wp.vec3, device=self.device)
+        st = self.state
+        wp.launch(scatter_by_id, dim=self.particle_count, device=self.device,
+                  inputs=[st.particle_x, st.particle_id, self.fluid_count], outputs=[self._device_fluid_x])
+        return self._device_fluid_x
 
     def wall_positions(self) -> np.ndarray:
         """(N_wall, d) positions of the wall particles (not the dummies) [m]."""

@@ -51,7 +51,7 @@ class Solver:
         loop = "cell-loop" if self.search == "cell-loop" else "particle-loop"
         self.kernels = neighbor_kernels(source, loop)
         phys = model.scene.physics
-        self.viscous = phys.kinematic_viscosity > 0.0
+        self.viscous = model.scene.effective_viscosity > 0.0  # physical or artificial
         self.pmin = phys.pressure_gradient == "pmin"
         self.collision = phys.collision_distance_over_l0 > 0.0
 
@@ -67,6 +67,11 @@ class Solver:
         self.sorted_index = wp.zeros(2 * n, dtype=wp.int32, device=dev)
         self.cell_start = wp.zeros(model.cell_count + 1, dtype=wp.int32, device=dev)
         self.status = wp.array(_STATUS_INIT, dtype=wp.int32, device=dev)
+        self.identity = wp.array(np.arange(n, dtype=np.int32), dtype=wp.int32, device=dev)
+        # The dense grid sorts the particles into cell order every step (coalesced neighbour reads).
+        self.reorder = self.grid == "dense" and self.search != "all-pairs"
+        self.x_sorted = wp.zeros(n if self.reorder else 1, dtype=wp.vec3, device=dev)
+        self.u_sorted = wp.zeros(n if self.reorder else 1, dtype=wp.vec3, device=dev)
 
         g = NeighborGrid()
         g.query_radius = model.cell_size
@@ -75,6 +80,9 @@ class Solver:
         g.origin = wp.vec3(*model.grid_origin)
         g.inv_cell = 1.0 / model.cell_size
         g.dims = wp.vec3i(*model.grid_dims)
+        # Cell loop: one thread per cube on the CPU; on a GPU a group of lanes per cube, about as
+        # many as a cube holds particles (cube side 2.3 l0: ~5 in 2D, ~12 in 3D).
+        g.cell_lanes = 1 if not dev.is_cuda else (8 if model.dimension == 2 else 16)
         self.hash_grid = None
         if self.grid == "hash" and self.search != "all-pairs":
             dims = model.grid_dims
@@ -88,60 +96,85 @@ class Solver:
         """Advance state_in by dt into state_out (METHOD.md, "One time step")."""
         m = self.model
         x_corr, u_corr = (self.x_corr, self.u_corr) if self.collision else (state_out.particle_x, state_out.particle_u)
-        self.build_grid(state_in.particle_x)  # cubes of side re + 0.2 l0, once per step
+        # Cubes of side re + 0.2 l0, built once per step; with the dense grid the particles are
+        # also gathered into cell order, so that neighbours are contiguous in memory.
+        self.build_grid(state_in.particle_x, state_in.particle_kind, state_in.particle_id)
+        kind, ids = state_out.particle_kind, state_out.particle_id
+        if self.reorder:
+            x, u = self.x_sorted, self.u_sorted
+            wp.launch(grid_kernels.permute_to_cells, dim=m.particle_count, device=m.device,
+                      inputs=[self.sorted_index, state_in.particle_x, state_in.particle_u,
+                              state_in.particle_kind, state_in.particle_id],
+                      outputs=[x, u, kind, ids, self.x_star, x_corr, state_out.particle_x,
+                               self.u_star, u_corr, state_out.particle_u])
+        else:
+            x, u = state_in.particle_x, state_in.particle_u
+            wp.copy(kind, state_in.particle_kind)
+            wp.copy(ids, state_in.particle_id)
+
         predict = PredictData()
-        predict.u, predict.x_star, predict.u_star = state_in.particle_u, self.x_star, self.u_star
+        predict.u, predict.ids, predict.x_star, predict.u_star = u, ids, self.x_star, self.u_star
         predict.status, predict.dt = self.status, dt
         if self.viscous:
-            self.gather("viscosity", state_in.particle_x, predict)  # eqs. 7 and 6
+            self.gather("viscosity", x, predict, kind)  # eqs. 7 and 6
         else:
             wp.launch(integrate.predict, dim=m.particle_count, device=m.device,  # eq. 6, nu = 0
-                      inputs=[state_in.particle_x, m.particle_kind, m.constants, predict])
+                      inputs=[x, kind, m.constants, predict])
         density = DensityData()
         density.n, density.p = state_out.particle_n, state_out.particle_p
-        self.gather("density", self.x_star, density)  # eqs. 9 and 8
+        self.gather("density", self.x_star, density, kind)  # eqs. 9 and 8
         if self.pmin:
             pmin = PminData()
             pmin.p, pmin.p_min = state_out.particle_p, self.p_min
-            self.gather("pmin", self.x_star, pmin)
+            self.gather("pmin", self.x_star, pmin, kind)
         grad = GradientData()
         grad.p, grad.p_min, grad.u_star = state_out.particle_p, self.p_min, self.u_star
-        grad.x_ref, grad.x_out, grad.u_out = state_in.particle_x, x_corr, u_corr
+        grad.x_ref, grad.ids, grad.x_out, grad.u_out = x, ids, x_corr, u_corr
         grad.status, grad.dt = self.status, dt
-        self.gather("gradient", self.x_star, grad)  # eqs. 10 and 11
+        self.gather("gradient", self.x_star, grad, kind)  # eqs. 10 and 11
         if self.collision:
             col = CollisionData()
-            col.kind, col.u = m.particle_kind, u_corr
+            col.kind, col.u = kind, u_corr
             col.x_out, col.u_out, col.dt = state_out.particle_x, state_out.particle_u, dt
-            self.gather("collision", x_corr, col)  # METHOD.md step 6
+            self.gather("collision", x_corr, col, kind)  # METHOD.md step 6
         wp.launch(grid_kernels.advance_step_counter, dim=1, inputs=[self.status], device=m.device)
 
-    def build_grid(self, x: wp.array) -> None:
-        """Check and bin the particles, then build the neighbour structure on the device."""
+    def build_grid(self, x: wp.array, kind: wp.array | None = None, ids: wp.array | None = None) -> None:
+        """Check and bin the particles, then build the neighbour structure on the device.
+
+        Leaves ``sorted_index`` holding the cell order of the slots (dense grid); the step then
+        gathers the particles into that order.
+        """
         m = self.model
         n = m.particle_count
+        kind = m.particle_kind if kind is None else kind
+        ids = self.identity if ids is None else ids
         wp.launch(grid_kernels.bin_particles, dim=n, device=m.device,
-                  inputs=[x, m.constants, self.neighbor_grid, m.cell_count],
-                  outputs=[m.particle_kind, self.cell_key, self.sorted_index, self.status])
+                  inputs=[x, m.constants, self.neighbor_grid, m.cell_count, ids],
+                  outputs=[kind, self.cell_key, self.sorted_index, self.status])
         if self.search == "all-pairs":
             return
         if self.grid == "dense":
             wp.utils.radix_sort_pairs(self.cell_key, self.sorted_index, n)
-            wp.launch(grid_kernels.cell_bounds, dim=n + 1, device=m.device,
-                      inputs=[self.cell_key, n, m.cell_count], outputs=[self.cell_start])
+            wp.launch(grid_kernels.cell_bounds, dim=m.cell_count + 1, device=m.device,
+                      inputs=[self.cell_key, n], outputs=[self.cell_start])
         else:
             self.hash_grid.build(x, m.cell_size)
 
-    def gather(self, name: str, x: wp.array, data) -> None:
+    def gather(self, name: str, x: wp.array, data, kind: wp.array | None = None) -> None:
         """Launch neighbour pass ``name`` over positions x (a grid for x must have been built)."""
         m = self.model
-        dim = m.cell_count if self.search == "cell-loop" else m.particle_count
+        kind = m.particle_kind if kind is None else kind
+        dim = m.cell_count * self.neighbor_grid.cell_lanes if self.search == "cell-loop" else m.particle_count
         wp.launch(self.kernels[name], dim=dim, device=m.device,
-                  inputs=[self.neighbor_grid, x, m.particle_kind, m.constants, data])
+                  inputs=[self.neighbor_grid, x, kind, m.constants, data])
 
     # -- diagnostics ---------------------------------------------------------------------
     def count_neighbors(self, x: wp.array) -> np.ndarray:
-        """Neighbours within re of every particle (dummies included), with a fresh grid."""
+        """Neighbours within re of every particle (dummies included), with a fresh grid.
+
+        x is in the scene's particle order, with the model's initial kinds.
+        """
         self.build_grid(x)
         data = CountData()
         data.count = self.neighbor_count
@@ -159,9 +192,9 @@ class Solver:
         init[-1] = status[-1]
         self.status.assign(init)
 
-    def check_positions(self, x: wp.array) -> None:
+    def check_positions(self, state: State) -> None:
         """Run the escape and NaN checks on positions that no step has binned yet."""
         m = self.model
         wp.launch(grid_kernels.bin_particles, dim=m.particle_count, device=m.device,
-                  inputs=[x, m.constants, self.neighbor_grid, m.cell_count],
-                  outputs=[m.particle_kind, self.cell_key, self.sorted_index, self.status])
+                  inputs=[state.particle_x, m.constants, self.neighbor_grid, m.cell_count, state.particle_id],
+                  outputs=[state.particle_kind, self.cell_key, self.sorted_index, self.status])

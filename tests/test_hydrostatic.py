@@ -23,14 +23,14 @@ def settle(form, device, grid="dense"):
     sim = mpswarp.Simulation(s, device=device)
     sim.advance_to(0.4)
     kinds = sim.particle_kinds()
-    x_all = sim.state.particle_x.numpy()
+    x_all = sim.particle_positions()
     floor = (kinds == mpswarp.WALL) & (np.abs(x_all[:, 1] + 0.5 * L0) < 1e-6) & (x_all[:, 0] > 0) & (x_all[:, 0] < 0.1)
     fluid_p, floor_p, tops, speeds = [], [], [], []
     y0 = sim.fluid_positions()[:, 1].copy()
     while sim.time < 0.8:
         sim.step(25)
         fluid_p.append(sim.fluid_pressures())
-        floor_p.append(sim.state.particle_p.numpy()[floor])
+        floor_p.append(sim.particle_pressures()[floor])
         x = sim.fluid_positions()
         tops.append(np.sort(x[:, 1])[-20:].mean())  # the top layer (20 columns)
         speeds.append(np.abs(sim.fluid_velocities()).max())

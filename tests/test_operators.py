@@ -5,14 +5,13 @@ References (METHOD.md): n_i = sum_{j != i} w(r_ij); <lap u>_i = 2d / (lambda0 n0
 Written in numpy from the equations, sharing no code with the kernels.
 """
 
-import dataclasses
 
 import numpy as np
 import pytest
 import warp as wp
 
 import mpswarp
-from mpswarp.kernels.passes import CountData, DensityData, GradientData, PminData, PredictData
+from mpswarp.kernels.passes import CollisionData, DensityData, GradientData, PminData, PredictData
 from mpswarp.particles import DUMMY, FLUID, WALL, Particles
 
 CONFIGS = [("dense", "particle-loop"), ("dense", "cell-loop"), ("hash", "particle-loop"), ("dense", "all-pairs")]
@@ -91,7 +90,7 @@ def test_laplacian(dim, grid, search, device):
     solver.build_grid(x)
     data = PredictData()
     data.u, data.x_star, data.u_star = u, wp.zeros_like(x), wp.zeros_like(u)
-    data.status, data.dt = solver.status, 1.0
+    data.status, data.dt, data.ids = solver.status, 1.0, solver.identity
     solver.gather("viscosity", x, data)
     lap = data.u_star.numpy() - vel
     _, _, ok, w = brute_force(pos, kinds, m.re, [FLUID, WALL])
@@ -122,6 +121,7 @@ def test_pressure_gradient(dim, grid, search, gradient, device):
     data = GradientData()
     data.p, data.p_min, data.u_star, data.x_ref = pw, pmin, wp.zeros_like(x), x
     data.x_out, data.u_out, data.status, data.dt = wp.zeros_like(x), wp.zeros_like(x), solver.status, 1.0
+    data.ids = solver.identity
     solver.gather("gradient", x, data)
     grad = -data.u_out.numpy()
 
@@ -136,3 +136,49 @@ def test_pressure_gradient(dim, grid, search, gradient, device):
     fluid = kinds == FLUID
     scale = np.abs(ref[fluid]).max()
     np.testing.assert_allclose(grad[fluid], ref[fluid], rtol=1e-4, atol=2e-5 * scale)
+
+
+@pytest.mark.parametrize("grid,search", CONFIGS)
+@pytest.mark.parametrize("dim", [2, 3])
+def test_collision(dim, grid, search, device):
+    """Approaching pairs closer than d_col = 0.9 l0 exchange (1 + e) of their normal relative velocity:
+    du_i = -sum (1 + e) s max(0, (u_i - u_j).n) n, n = r_ij / |r_ij|, s = 1/2 for fluid j, 1 for wall j."""
+    solver, pos, vel, kinds = make_solver(dim, grid, search, device)
+    m = solver.model
+    d_col, e = 0.9 * m.l0, 0.2
+    x = wp.array(pos.astype(np.float32), dtype=wp.vec3, device=device)
+    u = wp.array(vel.astype(np.float32), dtype=wp.vec3, device=device)
+    solver.build_grid(x)
+    data = CollisionData()
+    data.kind, data.u, data.x_out, data.u_out, data.dt = m.particle_kind, u, wp.zeros_like(x), wp.zeros_like(u), 1.0
+    solver.gather("collision", x, data)
+    du = data.u_out.numpy() - vel
+
+    diff, r, ok, _ = brute_force(pos, kinds, d_col, [FLUID, WALL])
+    normal = diff / np.where(ok, r, 1.0)[..., None]
+    approach = np.maximum(((vel[:, None, :] - vel[None, :, :]) * normal).sum(-1), 0.0) * ok
+    share = np.where(kinds == FLUID, 0.5, 1.0)[None, :]
+    ref = -((1 + e) * share * approach)[..., None] * normal
+    ref = ref.sum(1)
+    fluid = kinds == FLUID
+    assert np.count_nonzero(approach[fluid]) > 50  # the jittered lattice has many close, approaching pairs
+    np.testing.assert_allclose(du[fluid], ref[fluid], rtol=1e-4, atol=1e-5 * np.abs(ref).max())
+    np.testing.assert_allclose(data.x_out.numpy()[fluid] - pos[fluid], ref[fluid], rtol=1e-3, atol=1e-5 * np.abs(ref).max())
+
+
+@pytest.mark.parametrize("lanes", [3, 16])
+def test_cell_loop_lane_groups(lanes, device):
+    """The GPU mapping of the cell loop (a group of lanes per cube) visits every particle once."""
+    solver, pos, _, kinds = make_solver(3, "dense", "cell-loop", device)
+    solver.neighbor_grid.cell_lanes = lanes
+    m = solver.model
+    x = wp.array(pos.astype(np.float32), dtype=wp.vec3, device=device)
+    _, _, ok, w = brute_force(pos, kinds, m.re, [FLUID, WALL, DUMMY])
+    np.testing.assert_array_equal(solver.count_neighbors(x), ok.sum(1))
+    n = wp.full(m.particle_count, -1.0, dtype=float, device=device)
+    data = DensityData()
+    data.n, data.p = n, wp.zeros_like(n)
+    solver.gather("density", x, data)
+    target = np.isin(kinds, [FLUID, WALL])
+    np.testing.assert_allclose(n.numpy()[target], w.sum(1)[target], rtol=2e-5, atol=1e-5)
+    assert np.all(n.numpy()[~target] == -1.0)

@@ -1,6 +1,5 @@
 """Every kind of bad scene is refused before any kernel runs, with the field and the reason."""
 
-import copy
 import tomllib
 from importlib import resources
 

@@ -2,7 +2,6 @@
 
 import numpy as np
 import pytest
-import warp as wp
 
 import mpswarp
 from conftest import small_scene
@@ -60,7 +59,7 @@ def test_escaped_particle_is_an_error_by_default(device):
     i = int(np.argmax(generate_particles(scene).positions[: 128, 1]))
     v = 0.15 * scene.l0 / scene.time_step  # inside the margin, fast enough to leave through the top
     sim = mpswarp.Simulation(scene, device=device, particles=with_particle(scene, (i, [0.0, v])))
-    steps = int((scene.tank.max[1] + scene.tank.headroom - top) / (v * scene.time_step)) + 20
+    steps = 2 * int((scene.tank.max[1] + scene.tank.headroom - top) / (v * scene.time_step))  # gravity slows it
     with pytest.raises(SimulationError, match=rf"left the simulation box .*particle {i}"):
         sim.step(steps)
 
@@ -70,7 +69,7 @@ def test_escaped_particle_retired_when_scene_says(device):
     i = int(np.argmax(generate_particles(scene).positions[: 128, 1]))
     v = 0.15 * scene.l0 / scene.time_step
     sim = mpswarp.Simulation(scene, device=device, particles=with_particle(scene, (i, [0.0, v])))
-    steps = int((scene.tank.max[1] + scene.tank.headroom) / (v * scene.time_step)) + 20
+    steps = 2 * int((scene.tank.max[1] + scene.tank.headroom) / (v * scene.time_step))
     sim.step(steps)
     assert sim.retired_count == 1
     frame = sim.snapshot()
