@@ -7,36 +7,7 @@ import sys
 import time
 
 from .errors import SceneError, SimulationError
-
-
-class Progress:
-    """A one-line progress bar on stderr: simulated time, steps and steps per second."""
-
-    def __init__(self, end_time: float, stream=None, width: int = 30):
-        self.end_time = end_time
-        self.stream = stream or sys.stderr
-        self.width = width
-        self.start = time.perf_counter()
-        self.tty = hasattr(self.stream, "isatty") and self.stream.isatty()
-        self._last = 0.0
-
-    def update(self, sim_time: float, steps: int, force: bool = False) -> None:
-        now = time.perf_counter()
-        if not force and now - self._last < (0.1 if self.tty else 5.0):
-            return
-        self._last = now
-        frac = min(1.0, sim_time / self.end_time) if self.end_time > 0 else 1.0
-        filled = int(frac * self.width)
-        rate = steps / max(now - self.start, 1e-9)
-        line = (f"[{'#' * filled}{'.' * (self.width - filled)}] t = {sim_time:.3f} / {self.end_time:.3f} s"
-                f"  {steps} steps  {rate:,.0f} steps/s")
-        self.stream.write(("\r" + line) if self.tty else (line + "\n"))
-        self.stream.flush()
-
-    def close(self) -> None:
-        if self.tty:
-            self.stream.write("\n")
-            self.stream.flush()
+from .progress import RunProgress
 
 
 def _add_sim_arguments(p: argparse.ArgumentParser) -> None:
@@ -57,10 +28,31 @@ def _build_parser() -> argparse.ArgumentParser:
     run = sub.add_parser("run", help="run a scene to its end time")
     _add_sim_arguments(run)
     run.add_argument("--quiet", action="store_true", help="no progress bar")
+    run.add_argument("--fps", type=float, default=None,
+                     help="output frames per simulated second (default: the scene's output_fps)")
+    run.add_argument("--usd", metavar="PATH", default=None,
+                     help="stream the fluid into an animated USD file (.usdc or .usd)")
+    run.add_argument("--usd-prim", choices=("instancer", "points"), default="instancer",
+                     help="UsdGeom.PointInstancer of spheres (default) or UsdGeom.Points")
+    run.add_argument("--walls", action="store_true", help="also write the walls to the USD file, as a static prim")
     run.set_defaults(handler=cmd_run)
 
     scenes = sub.add_parser("scenes", help="list the built-in scenes")
     scenes.set_defaults(handler=cmd_scenes)
+
+    demo = sub.add_parser("demo", help="watch a scene simulated and drawn in real time (OpenGL window, or --headless)")
+    _add_sim_arguments(demo)
+    demo.add_argument("--headless", action="store_true", help="render off-screen through EGL: no window, no display")
+    demo.add_argument("--frames", type=int, default=None,
+                      help="stop after this many frames (headless default: the scene's end time)")
+    demo.add_argument("--record", metavar="DIR", default=None,
+                      help="write every frame as a PNG into DIR, and DIR/demo.mp4 where imageio-ffmpeg is installed")
+    demo.add_argument("--steps-per-frame", type=int, default=None,
+                      help="fixed steps a frame (default: in step with wall time; headless: 1 / output_fps a frame)")
+    demo.add_argument("--colour", choices=("speed", "pressure"), default="speed", help="what the fluid's colour shows")
+    demo.add_argument("--size", default="1024x768", help="frame size WIDTHxHEIGHT in pixels (default: 1024x768)")
+    demo.add_argument("--egl-device", type=int, default=None, help="EGL device index for --headless (default: 0)")
+    demo.set_defaults(handler=cmd_demo)
     return parser
 
 
@@ -88,17 +80,50 @@ def cmd_run(args) -> int:
     sim = _make_simulation(args)
     print(sim.describe(), file=sys.stderr)
     end = sim.scene.numerics.end_time
-    progress = None if args.quiet else Progress(end)
+    fps = args.fps
+    if fps is not None and not fps > 0:
+        raise SceneError("--fps", f"must be positive, got {fps}")
+    usd = _open_usd(args, sim, fps)
+    progress = None if args.quiet else RunProgress(end)
     start = time.perf_counter()
-    for frame in sim.frames(end_time=end):
-        if progress:
-            progress.update(frame.time, frame.step)
+    try:
+        for frame in sim.frames(end_time=end, fps=fps):
+            if usd:
+                usd.write_frame(frame)
+            if progress:
+                progress.update(frame.time, frame.step)
+    except BaseException:
+        if usd:
+            if progress:
+                progress.close()
+            kept = usd.abort()
+            where = (f"{kept.path} holds the {kept.frames} frames written, {kept.time_span}" if kept.path
+                     else "no USD frame was complete")
+            print(f"mpswarp: run stopped early: {where}; {args.usd} not written", file=sys.stderr)
+        raise
+    usd_result = usd.close() if usd else None
     wall = time.perf_counter() - start
     if progress:
         progress.update(sim.time, sim.step_count, force=True)
         progress.close()
     print(summary_line(sim, wall))
+    if usd_result:
+        print(f"USD: {usd_result.describe()}")
     return 0
+
+
+def _open_usd(args, sim, fps):
+    """The UsdWriter that ``--usd`` asks for, or None; its problems become one-line errors."""
+    if args.usd is None:
+        return None
+    try:
+        from .usd import UsdWriter  # usd-core is needed only here
+    except ImportError as e:
+        raise SceneError("--usd", f"USD export needs usd-core (pip install usd-core): {e}") from None
+    try:
+        return UsdWriter(args.usd, sim, fps=fps, prim=args.usd_prim, walls=args.walls)
+    except ValueError as e:
+        raise SceneError("--usd", str(e)) from None
 
 
 def summary_line(sim, wall: float) -> str:
@@ -118,6 +143,30 @@ def cmd_scenes(args) -> int:
     return 0
 
 
+def cmd_demo(args) -> int:
+    from .demo import DemoUnavailable, import_gl, run_demo  # pyglet and OpenGL are needed only here
+
+    try:
+        width, height = (int(v) for v in args.size.lower().split("x"))
+    except ValueError:
+        raise SceneError("--size", f"expected WIDTHxHEIGHT, got {args.size!r}") from None
+    if width < 16 or height < 16:
+        raise SceneError("--size", f"at least 16x16 pixels, got {args.size}")
+    if args.frames is not None and args.frames < 1:
+        raise SceneError("--frames", f"must be positive, got {args.frames}")
+    if args.steps_per_frame is not None and args.steps_per_frame < 0:
+        raise SceneError("--steps-per-frame", f"must be >= 0, got {args.steps_per_frame}")
+    try:
+        import_gl(args.headless, args.egl_device)  # before building the simulation: fail fast
+        sim = _make_simulation(args)
+        return run_demo(sim, headless=args.headless, frames=args.frames, record=args.record,
+                        steps_per_frame=args.steps_per_frame, colour=args.colour, size=(width, height),
+                        egl_device=args.egl_device)
+    except DemoUnavailable as e:
+        if args.debug:
+            raise
+        print(f"mpswarp: error: {e}", file=sys.stderr)
+        return 2
 def main(argv: list[str] | None = None) -> int:
     parser = _build_parser()
     args = parser.parse_args(argv)
