@@ -1,0 +1,112 @@
+"""The production step on CUDA against a straightforward baseline, with a per-kernel breakdown.
+
+- production: the scene's dense cell grid, particle loop, whole step (grid build included)
+  captured in a CUDA graph and replayed, flags read once per frame;
+- baseline: wp.HashGrid queries in original particle order, one thread per particle, kernels
+  launched one by one (no graph).
+
+Both run in the same process on the same device; the ratio is what to quote. Also reports the
+real-time factor (simulated seconds per wall second) of dam_break_3d at l0 = 0.01 and 0.005 m.
+
+    python3 benchmarks/gpu_step.py --device cuda:0 [--l0 0.0029]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import statistics
+import time
+from collections import defaultdict
+from pathlib import Path
+
+import warp as wp
+
+import mpswarp
+
+RESULTS = Path(__file__).parent / "results"
+
+
+def timed(sim, steps, repeats):
+    sim.step(3)
+    times = []
+    for _ in range(repeats):
+        wp.synchronize_device(sim.device)
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            sim._step_once()
+        wp.synchronize_device(sim.device)
+        times.append((time.perf_counter() - t0) / steps)
+    sim.check()
+    return statistics.median(times)
+
+
+def breakdown(sim, steps=10):
+    """Per-kernel GPU time of an un-captured step (Warp's activity timing)."""
+    sim.use_graph = False
+    sim.step(2)
+    wp.synchronize_device(sim.device)
+    wp.timing_begin(cuda_filter=wp.TIMING_ALL)
+    for _ in range(steps):
+        sim._step_once()
+    wp.synchronize_device(sim.device)
+    results = wp.timing_end()
+    per = defaultdict(float)
+    for r in results:
+        per[r.name.split("(")[0][:60]] += r.elapsed / steps
+    return sorted(per.items(), key=lambda kv: -kv[1])
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--device", default="cuda:0")
+    ap.add_argument("--l0", type=float, default=0.0025, help="spacing of the large dam_break_3d [m]")
+    ap.add_argument("--steps", type=int, default=50)
+    args = ap.parse_args()
+    wp.config.log_level = wp.LOG_WARNING
+    dev = wp.get_device(args.device)
+    base_scene = mpswarp.resolve_scene("dam_break_3d")
+    lines = [f"# CUDA step: {dev.name} ({dev.alias})", ""]
+
+    scene = dataclasses.replace(base_scene, particle_spacing=args.l0)
+    prod = mpswarp.Simulation(scene, device=dev)
+    t_prod = timed(prod, args.steps, 5)
+    fps_prod = prod.fluid_count / t_prod
+    x_prod = prod.fluid_positions()
+    del prod
+    base = mpswarp.Simulation(scene, device=dev, grid="hash", use_graph=False)
+    t_base = timed(base, args.steps, 5)
+    fps_base = base.fluid_count / t_base
+    x_base = base.fluid_positions()
+    n_fluid, n_all = base.fluid_count, base.particle_count
+    del base
+    lines += [f"dam_break_3d, l0 = {args.l0} m: {n_all:,} particles, {n_fluid:,} fluid", "",
+              "| variant | ms/step | fluid particle-steps/s | ratio |", "|---|---:|---:|---:|",
+              f"| production (dense, graph) | {t_prod * 1e3:.3f} | {fps_prod:.3g} | {t_base / t_prod:.2f} |",
+              f"| baseline (hash, no graph) | {t_base * 1e3:.3f} | {fps_base:.3g} | 1.00 |", "",
+              f"Trajectories after the same steps agree to {abs(x_prod - x_base).max():.2e} m.", ""]
+
+    sim = mpswarp.Simulation(scene, device=dev)
+    rows = breakdown(sim)
+    total = sum(v for _, v in rows)
+    lines += ["Per-kernel GPU time of one un-captured production step:", "",
+              "| kernel | ms | share |", "|---|---:|---:|"]
+    lines += [f"| {k} | {v:.3f} | {100 * v / total:.1f} % |" for k, v in rows]
+    lines += [f"| total | {total:.3f} | |", ""]
+    del sim
+
+    lines += ["Real-time factor (simulated s per wall s), production step, column 0.25 x 0.2 x 0.5 m:", "",
+              "| l0 [m] | particles | fluid | dt [s] | ms/step | real-time factor |", "|---:|---:|---:|---:|---:|---:|"]
+    for l0 in (0.01, 0.005):
+        sim = mpswarp.Simulation(dataclasses.replace(base_scene, particle_spacing=l0), device=dev)
+        t = timed(sim, 100, 5)
+        lines.append(f"| {l0} | {sim.particle_count:,} | {sim.fluid_count:,} | {sim.dt:.3g} | {t * 1e3:.3f} | {sim.dt / t:.2f} |")
+        del sim
+    text = "\n".join(lines) + "\n"
+    print(text)
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    (RESULTS / f"gpu_step_{dev.alias.replace(':', '')}.md").write_text(text)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,178 @@
+"""The seed's neighbour-search experiment: every search x grid, resolutions, CPU and CUDA.
+
+For dam_break_2d and dam_break_3d at several resolutions this measures, per variant:
+ms per step (median of repeats after warm-up, device synchronised), fluid particle-steps per
+second, the time to reach a fixed simulated time (ms/step x steps), and peak memory (Warp's CUDA
+mempool high-water mark, host peak RSS). Each configuration runs in its own process so that its
+peak memory is its own. Every figure is printed with the device name.
+
+    python3 benchmarks/search.py --device cpu --quick
+    python3 benchmarks/search.py --device cuda:0
+
+Writes benchmarks/results/search_<device>.csv and .md, and search_<device>.png (log-log time per
+step against particle count, one line per variant) where matplotlib is installed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import json
+import math
+import os
+import resource
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+RESULTS = Path(__file__).parent / "results"
+VARIANTS = [("all-pairs", "dense"), ("particle-loop", "dense"), ("particle-loop", "hash"), ("cell-loop", "dense")]
+FIXED_TIME = 0.1  # simulated seconds for the "time to a fixed simulated time" column
+A = 0.146
+
+
+def scene_at(name: str, resolution: float):
+    import mpswarp
+
+    s = mpswarp.resolve_scene(name)
+    l0 = A / resolution if name == "dam_break_2d" else resolution
+    return dataclasses.replace(s, particle_spacing=l0)
+
+
+def measure(name, resolution, search, grid, device, graph, steps, repeats) -> dict:
+    """One configuration, in this process."""
+    import warp as wp
+
+    wp.config.log_level = wp.LOG_WARNING
+    import mpswarp
+
+    sim = mpswarp.Simulation(scene_at(name, resolution), device=device, grid=grid, search=search,
+                             use_graph=graph)
+    sim.step(3)  # compile, allocate, capture the graph
+    wp.synchronize_device(sim.device)
+    times = []
+    for _ in range(repeats):
+        wp.synchronize_device(sim.device)
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            sim._step_once()
+        wp.synchronize_device(sim.device)
+        times.append((time.perf_counter() - t0) / steps)
+    sim.check()
+    ms = statistics.median(times) * 1e3
+    pool = wp.get_mempool_used_mem_high(sim.device) if sim.device.is_cuda and wp.is_mempool_enabled(sim.device) else 0
+    return {
+        "scene": name, "device": sim.device.alias, "device_name": sim.device.name, "search": search,
+        "grid": "-" if search == "all-pairs" else grid, "graph": bool(sim.use_graph),
+        "particles": sim.particle_count, "fluid": sim.fluid_count, "l0": sim.model.l0, "dt": sim.dt,
+        "ms_per_step": ms, "fluid_steps_per_s": sim.fluid_count / (ms * 1e-3),
+        "time_to_fixed_s": ms * 1e-3 * math.ceil(FIXED_TIME / sim.dt),
+        "device_peak_MiB": pool / 2**20,
+        "host_peak_MiB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+    }
+
+
+def plan(device: str, quick: bool):
+    cuda = device.startswith("cuda")
+    if cuda:
+        res2 = [20, 32, 64, 128, 256]
+        res3 = [0.02, 0.01, 0.005, 0.0025]
+        pairs_max = 60_000
+    else:
+        res2 = [20, 32] if quick else [20, 32, 64]
+        res3 = [0.02] if quick else [0.02, 0.01]
+        pairs_max = 5_000
+    for name, resolutions in (("dam_break_2d", res2), ("dam_break_3d", res3)):
+        for r in resolutions:
+            for search, grid in VARIANTS:
+                yield name, r, search, grid, pairs_max
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--quick", action="store_true", help="fewer resolutions and steps")
+    ap.add_argument("--no-graph", action="store_true", help="launch kernels one by one on CUDA")
+    ap.add_argument("--one", help=argparse.SUPPRESS)
+    args = ap.parse_args()
+    if args.one:
+        print(json.dumps(measure(**json.loads(args.one))))
+        return
+    import mpswarp
+
+    rows = []
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    tag = args.device.replace(":", "")
+    for name, r, search, grid, pairs_max in plan(args.device, args.quick):
+        counts = mpswarp.count_particles(scene_at(name, r))
+        if search == "all-pairs" and counts.total > pairs_max:
+            continue
+        steps = 20 if args.quick or counts.total > 200_000 else 50
+        if not args.device.startswith("cuda"):
+            steps = max(3, min(steps, int(2e6 / counts.total)))
+        job = dict(name=name, resolution=r, search=search, grid=grid, device=args.device,
+                   graph=not args.no_graph, steps=steps, repeats=3 if args.quick else 5)
+        out = subprocess.run([sys.executable, __file__, "--one", json.dumps(job)], capture_output=True, text=True)
+        if out.returncode != 0:
+            print(f"FAILED {job}: {out.stderr.strip().splitlines()[-1] if out.stderr else ''}", flush=True)
+            continue
+        row = json.loads(out.stdout.strip().splitlines()[-1])
+        rows.append(row)
+        print(f"{row['device_name']:>24s} {name:13s} {row['particles']:>9,d} p ({row['fluid']:>9,d} fluid) "
+              f"{search:13s} {row['grid']:5s} {row['ms_per_step']:9.3f} ms/step "
+              f"{row['fluid_steps_per_s']:10.3g} fluid-steps/s  to {FIXED_TIME:g} s: {row['time_to_fixed_s']:8.2f} s  "
+              f"dev {row['device_peak_MiB']:7.1f} MiB  host {row['host_peak_MiB']:7.1f} MiB", flush=True)
+    write(rows, tag)
+
+
+def write(rows, tag):
+    if not rows:
+        return
+    csv_path = RESULTS / f"search_{tag}.csv"
+    with open(csv_path.with_suffix(".tmp"), "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    os.replace(csv_path.with_suffix(".tmp"), csv_path)
+    lines = [f"# Neighbour search: {rows[0]['device_name']} ({rows[0]['device']})", "",
+             f"Median of repeats after warm-up; time to {FIXED_TIME:g} s of simulated time = ms/step x steps.", "",
+             "| scene | particles | fluid | search | grid | ms/step | fluid particle-steps/s | "
+             f"time to {FIXED_TIME:g} s [s] | device peak [MiB] | host peak RSS [MiB] |",
+             "|---|---:|---:|---|---|---:|---:|---:|---:|---:|"]
+    for r in rows:
+        lines.append(f"| {r['scene']} | {r['particles']:,} | {r['fluid']:,} | {r['search']} | {r['grid']} | "
+                     f"{r['ms_per_step']:.3f} | {r['fluid_steps_per_s']:.3g} | {r['time_to_fixed_s']:.2f} | "
+                     f"{r['device_peak_MiB']:.1f} | {r['host_peak_MiB']:.0f} |")
+    (RESULTS / f"search_{tag}.md").write_text("\n".join(lines) + "\n")
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        print("matplotlib not installed: no plot")
+        return
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
+    for ax, scene in zip(axes, ("dam_break_2d", "dam_break_3d")):
+        for search, grid in VARIANTS:
+            g = "-" if search == "all-pairs" else grid
+            pts = sorted((r["particles"], r["ms_per_step"]) for r in rows
+                         if r["scene"] == scene and r["search"] == search and r["grid"] == g)
+            if pts:
+                ax.plot(*zip(*pts), "o-", label=f"{search} / {g}" if g != "-" else search)
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("particles")
+        ax.set_ylabel("ms per step")
+        ax.set_title(f"{scene} on {rows[0]['device_name']}")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(RESULTS / f"search_{tag}.png", dpi=110)
+
+
+if __name__ == "__main__":
+    main()
