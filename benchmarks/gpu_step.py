@@ -15,30 +15,15 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import statistics
-import time
 from collections import defaultdict
 from pathlib import Path
 
 import warp as wp
 
 import mpswarp
+from timing import seconds_per_step
 
 RESULTS = Path(__file__).parent / "results"
-
-
-def timed(sim, steps, repeats):
-    sim.step(3)
-    times = []
-    for _ in range(repeats):
-        wp.synchronize_device(sim.device)
-        t0 = time.perf_counter()
-        for _ in range(steps):
-            sim._step_once()
-        wp.synchronize_device(sim.device)
-        times.append((time.perf_counter() - t0) / steps)
-    sim.check()
-    return statistics.median(times)
 
 
 def breakdown(sim, steps=10):
@@ -47,8 +32,7 @@ def breakdown(sim, steps=10):
     sim.step(2)
     wp.synchronize_device(sim.device)
     wp.timing_begin(cuda_filter=wp.TIMING_ALL)
-    for _ in range(steps):
-        sim._step_once()
+    sim.step(steps, check=False)
     wp.synchronize_device(sim.device)
     results = wp.timing_end()
     per = defaultdict(float)
@@ -70,12 +54,12 @@ def main():
 
     scene = dataclasses.replace(base_scene, particle_spacing=args.l0)
     prod = mpswarp.Simulation(scene, device=dev)
-    t_prod = timed(prod, args.steps, 5)
+    t_prod = seconds_per_step(prod, args.steps, 5)
     fps_prod = prod.fluid_count / t_prod
     x_prod = prod.fluid_positions()
     del prod
     base = mpswarp.Simulation(scene, device=dev, grid="hash", use_graph=False)
-    t_base = timed(base, args.steps, 5)
+    t_base = seconds_per_step(base, args.steps, 5)
     fps_base = base.fluid_count / t_base
     x_base = base.fluid_positions()
     n_fluid, n_all = base.fluid_count, base.particle_count
@@ -99,7 +83,7 @@ def main():
               "| l0 [m] | particles | fluid | dt [s] | ms/step | real-time factor |", "|---:|---:|---:|---:|---:|---:|"]
     for l0 in (0.01, 0.005):
         sim = mpswarp.Simulation(dataclasses.replace(base_scene, particle_spacing=l0), device=dev)
-        t = timed(sim, 100, 5)
+        t = seconds_per_step(sim, 100, 5)
         lines.append(f"| {l0} | {sim.particle_count:,} | {sim.fluid_count:,} | {sim.dt:.3g} | {t * 1e3:.3f} | {sim.dt / t:.2f} |")
         del sim
     text = "\n".join(lines) + "\n"

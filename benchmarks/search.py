@@ -22,10 +22,8 @@ import json
 import math
 import os
 import resource
-import statistics
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 RESULTS = Path(__file__).parent / "results"
@@ -48,21 +46,11 @@ def measure(name, resolution, search, grid, device, graph, steps, repeats) -> di
 
     wp.config.log_level = wp.LOG_WARNING
     import mpswarp
+    from timing import seconds_per_step
 
     sim = mpswarp.Simulation(scene_at(name, resolution), device=device, grid=grid, search=search,
                              use_graph=graph)
-    sim.step(3)  # compile, allocate, capture the graph
-    wp.synchronize_device(sim.device)
-    times = []
-    for _ in range(repeats):
-        wp.synchronize_device(sim.device)
-        t0 = time.perf_counter()
-        for _ in range(steps):
-            sim._step_once()
-        wp.synchronize_device(sim.device)
-        times.append((time.perf_counter() - t0) / steps)
-    sim.check()
-    ms = statistics.median(times) * 1e3
+    ms = seconds_per_step(sim, steps, repeats) * 1e3
     pool = wp.get_mempool_used_mem_high(sim.device) if sim.device.is_cuda and wp.is_mempool_enabled(sim.device) else 0
     return {
         "scene": name, "device": sim.device.alias, "device_name": sim.device.name, "search": search,

@@ -116,10 +116,22 @@ def _make_visit(spec):
     return visit
 
 
+def _make_reach(short_range):
+    """How far from i the pass looks for neighbours' build positions [m]."""
+
+    @wp.func
+    def pass_reach(g: NeighborGrid, c: Constants) -> float:
+        if wp.static(short_range):
+            return c.collision_reach
+        return g.query_radius
+
+    return pass_reach
+
+
 def _make_process(spec, grid):
     """The per-particle body of a pass: gather over i's neighbours, then finish."""
     visit = _make_visit(spec)
-    short_range = spec.short_range
+    pass_reach = _make_reach(spec.short_range)
     init = spec.init
     finish = spec.finish
     data_type = spec.data_type
@@ -135,9 +147,7 @@ def _make_process(spec, grid):
             acc = init(c, d, i)
             # The cells within reach of i's current position; only j's drift since the build
             # needs the margin, so reach = re + 0.2 l0 is one cell side: 3 cells per axis.
-            reach = g.query_radius
-            if wp.static(short_range):
-                reach = c.collision_reach
+            reach = pass_reach(g, c)
             lo = (xi - wp.vec3(reach) - g.origin) * g.inv_cell
             hi = (xi + wp.vec3(reach) - g.origin) * g.inv_cell
             x0 = wp.max(int(wp.floor(lo[0])), 0)
@@ -163,10 +173,7 @@ def _make_process(spec, grid):
         ):
             xi = x[i]
             acc = init(c, d, i)
-            reach = g.query_radius
-            if wp.static(short_range):
-                reach = c.collision_reach
-            query = wp.hash_grid_query(g.hash_id, xi, reach)
+            query = wp.hash_grid_query(g.hash_id, xi, pass_reach(g, c))
             j = int(0)
             while wp.hash_grid_query_next(query, j):
                 acc = visit(c, d, x, kind, i, xi, j, acc)

@@ -129,11 +129,16 @@ class Simulation:
             graphs.append(capture.graph)
         self._graphs = graphs
 
-    def step(self, count: int = 1) -> None:
-        """Take ``count`` steps of dt, then run the device checks once."""
+    def step(self, count: int = 1, check: bool = True) -> None:
+        """Take ``count`` steps of dt, then run the device checks once.
+
+        ``check=False`` leaves the flags on the device (no host synchronisation) for timing loops;
+        the next :meth:`check` still reports whatever they recorded.
+        """
         for _ in range(count):
             self._step_once()
-        self.check()
+        if check:
+            self.check()
 
     def advance_to(self, t: float) -> None:
         """Step until the simulated time reaches t (to within one step)."""
