@@ -14,9 +14,10 @@ from .kernels.common import COINCIDENT_FRACTION, GRADIENT_PMIN, GRADIENT_SYMMETR
 from .particles import FLUID, Particles, count_particles, generate_particles, lattice_constants
 from .scene import VELOCITY_COURANT_LIMIT, Scene
 
-# Device bytes per particle: two states (x, u, n, p), the step's scratch (x*, u*, corrected x, u,
-# P_min), the kind, the sort's double-length keys and values, and the hash grid's arrays.
-BYTES_PER_PARTICLE = 2 * (12 + 12 + 4 + 4) + (4 * 12 + 4) + 4 + 16 + 16
+# Device bytes per particle: two states (x, u, n, p, kind, id), the step's scratch (x*, u*,
+# corrected x, u, cell-ordered x, u; P_min, neighbour count), the model's kinds and the identity
+# order, the sort's double-length keys and values, and the hash grid's arrays.
+BYTES_PER_PARTICLE = 2 * (12 + 12 + 4 + 4 + 4 + 4) + (6 * 12 + 4 + 4) + 4 + 4 + 16 + 16
 BYTES_PER_CELL = 4
 
 

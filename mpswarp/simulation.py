@@ -24,7 +24,7 @@ from .kernels.common import (
 )
 from .kernels.grid import scatter_by_id
 from .model import Model
-from .particles import FLUID, KIND_NAMES, RETIRED, Particles
+from .particles import DUMMY, FLUID, KIND_NAMES, RETIRED, WALL, Particles
 from .scene import Scene, resolve_scene
 from .solver import Solver
 
@@ -188,21 +188,28 @@ class Simulation:
             self.solver.clear_flags()
 
     # -- reading -------------------------------------------------------------------------
-    def _by_id(self, array: wp.array) -> np.ndarray:
-        """A state array on the host, in the scene's particle order (fluid first)."""
+    def _slot_ids(self) -> np.ndarray | None:
+        """The scene index of each slot, or None where slots are in the scene's order."""
+        return self.state.particle_id.numpy() if self.solver.reorder else None
+
+    def _by_id(self, array: wp.array, ids: np.ndarray | None = None) -> np.ndarray:
+        """A state array on the host, in the scene's particle order (fluid first).
+
+        ``ids`` (from :meth:`_slot_ids`) lets several reads of one state share one transfer.
+        """
         a = array.numpy()
         if not self.solver.reorder:
             return a.copy()
         out = np.empty_like(a)
-        out[self.state.particle_id.numpy()] = a
+        out[self._slot_ids() if ids is None else ids] = a
         return out
 
     def particle_kinds(self) -> np.ndarray:
         """Kinds of all particles: 0 fluid, 1 wall, 2 dummy, 3 retired (fluid that left the box)."""
         return self._by_id(self.state.particle_kind)
 
-    def _fluid(self, array: wp.array) -> np.ndarray:
-        a = self._by_id(array)[: self.fluid_count]
+    def _fluid(self, array: wp.array, ids: np.ndarray | None = None) -> np.ndarray:
+        a = self._by_id(array, ids)[: self.fluid_count]
         return a[:, : self.model.dimension] if a.ndim == 2 else a
 
     def fluid_positions(self) -> np.ndarray:
@@ -228,7 +235,7 @@ class Simulation:
     def particle_pressures(self) -> np.ndarray:
         """(N,) pressures of all particles in the scene's order (dummies: 0) [Pa]."""
         p = self._by_id(self.state.particle_p)
-        p[self.model.initial_kind == 2] = 0.0
+        p[self.model.initial_kind == DUMMY] = 0.0
         return p
 
     def device_fluid_positions(self) -> wp.array:
@@ -247,14 +254,15 @@ class Simulation:
     def wall_positions(self) -> np.ndarray:
         """(N_wall, d) positions of the wall particles (not the dummies) [m]."""
         kinds = self.model.initial_kind
-        return self.model.initial_x[kinds == 1, : self.model.dimension]
+        return self.model.initial_x[kinds == WALL, : self.model.dimension]
 
     def snapshot(self) -> Frame:
         """All fluid arrays at the current time."""
-        kinds = self.particle_kinds()[: self.fluid_count]
-        return Frame(time=self.time, step=self.step_count, positions=self.fluid_positions(),
-                     velocities=self.fluid_velocities(), pressures=self.fluid_pressures(),
-                     number_densities=self.fluid_number_densities(), active=kinds != RETIRED,
+        st, ids = self.state, self._slot_ids()
+        kinds = self._fluid(st.particle_kind, ids)
+        return Frame(time=self.time, step=self.step_count, positions=self._fluid(st.particle_x, ids),
+                     velocities=self._fluid(st.particle_u, ids), pressures=self._fluid(st.particle_p, ids),
+                     number_densities=self._fluid(st.particle_n, ids), active=kinds != RETIRED,
                      ids=np.arange(self.fluid_count, dtype=np.int64))
 
     def describe(self) -> str:
