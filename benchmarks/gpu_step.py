@@ -1,7 +1,8 @@
 """The production step on CUDA against a straightforward baseline, with a per-kernel breakdown.
 
-- production: the scene's dense cell grid, particle loop, whole step (grid build included)
-  captured in a CUDA graph and replayed, flags read once per frame;
+- production: the scene's dense cell grid, particle loop, particles in cell order with the
+  stencil clipped to reach by x-slabs, whole step (grid build included) captured in a CUDA graph
+  and replayed, flags read once per frame; also with whole cubes (x_bins = 1, the seed's stencil);
 - baseline: wp.HashGrid queries in original particle order, one thread per particle, kernels
   launched one by one (no graph).
 
@@ -58,6 +59,10 @@ def main():
     fps_prod = prod.fluid_count / t_prod
     x_prod = prod.fluid_positions()
     del prod
+    # The same step reading every particle of the 3^3 cubes (the seed's stencil, no x-slabs).
+    cubes = mpswarp.Simulation(scene, device=dev, x_bins=1)
+    t_cubes = seconds_per_step(cubes, args.steps, 5)
+    del cubes
     base = mpswarp.Simulation(scene, device=dev, grid="hash", use_graph=False)
     t_base = seconds_per_step(base, args.steps, 5)
     fps_base = base.fluid_count / t_base
@@ -66,25 +71,31 @@ def main():
     del base
     lines += [f"dam_break_3d, l0 = {args.l0} m: {n_all:,} particles, {n_fluid:,} fluid", "",
               "| variant | ms/step | fluid particle-steps/s | ratio |", "|---|---:|---:|---:|",
-              f"| production (dense, graph) | {t_prod * 1e3:.3f} | {fps_prod:.3g} | {t_base / t_prod:.2f} |",
+              f"| production (dense, clipped stencil, graph) | {t_prod * 1e3:.3f} | {fps_prod:.3g} | {t_base / t_prod:.2f} |",
+              f"| production with whole cubes (x_bins = 1) | {t_cubes * 1e3:.3f} | {n_fluid / t_cubes:.3g} | {t_base / t_cubes:.2f} |",
               f"| baseline (hash, no graph) | {t_base * 1e3:.3f} | {fps_base:.3g} | 1.00 |", "",
               f"Trajectories after the same steps agree to {abs(x_prod - x_base).max():.2e} m.", ""]
 
-    sim = mpswarp.Simulation(scene, device=dev)
-    rows = breakdown(sim)
-    total = sum(v for _, v in rows)
-    lines += ["Per-kernel GPU time of one un-captured production step:", "",
-              "| kernel | ms | share |", "|---|---:|---:|"]
-    lines += [f"| {k} | {v:.3f} | {100 * v / total:.1f} % |" for k, v in rows]
-    lines += [f"| total | {total:.3f} | |", ""]
-    del sim
+    for l0 in (args.l0, 0.01):
+        sim = mpswarp.Simulation(dataclasses.replace(base_scene, particle_spacing=l0), device=dev)
+        rows = breakdown(sim)
+        total = sum(v for _, v in rows)
+        lines += [f"Per-kernel GPU time of one un-captured production step, l0 = {l0} m "
+                  f"({sim.particle_count:,} particles):", "",
+                  "| kernel | ms | share |", "|---|---:|---:|"]
+        lines += [f"| {k} | {v:.3f} | {100 * v / total:.1f} % |" for k, v in rows]
+        lines += [f"| total | {total:.3f} | |", ""]
+        del sim
 
     lines += ["Real-time factor (simulated s per wall s), production step, column 0.25 x 0.2 x 0.5 m:", "",
-              "| l0 [m] | particles | fluid | dt [s] | ms/step | real-time factor |", "|---:|---:|---:|---:|---:|---:|"]
+              "| l0 [m] | particles | fluid | lanes per particle | dt [s] | ms/step | real-time factor |",
+              "|---:|---:|---:|---:|---:|---:|---:|"]
     for l0 in (0.01, 0.005):
         sim = mpswarp.Simulation(dataclasses.replace(base_scene, particle_spacing=l0), device=dev)
         t = seconds_per_step(sim, 100, 5)
-        lines.append(f"| {l0} | {sim.particle_count:,} | {sim.fluid_count:,} | {sim.dt:.3g} | {t * 1e3:.3f} | {sim.dt / t:.2f} |")
+        lanes = sim.solver.neighbor_grid.particle_lanes
+        lines.append(f"| {l0} | {sim.particle_count:,} | {sim.fluid_count:,} | {lanes} | {sim.dt:.3g} | {t * 1e3:.3f} | "
+                     f"{sim.dt / t:.2f} |")
         del sim
     text = "\n".join(lines) + "\n"
     print(text)

@@ -27,7 +27,10 @@ import sys
 from pathlib import Path
 
 RESULTS = Path(__file__).parent / "results"
-VARIANTS = [("all-pairs", "dense"), ("particle-loop", "dense"), ("particle-loop", "hash"), ("cell-loop", "dense")]
+# "cubes": the dense grid read as the seed reads it, every particle of the 3^d cubes (x_bins = 1);
+# "dense" clips each row of cubes to reach (the production default).
+VARIANTS = [("all-pairs", "dense"), ("particle-loop", "cubes"), ("particle-loop", "dense"), ("particle-loop", "hash"),
+            ("cell-loop", "dense")]
 FIXED_TIME = 0.1  # simulated seconds for the "time to a fixed simulated time" column
 A = 0.146
 
@@ -48,14 +51,16 @@ def measure(name, resolution, search, grid, device, graph, steps, repeats) -> di
     import mpswarp
     from timing import seconds_per_step
 
-    sim = mpswarp.Simulation(scene_at(name, resolution), device=device, grid=grid, search=search,
-                             use_graph=graph)
+    sim = mpswarp.Simulation(scene_at(name, resolution), device=device, grid="dense" if grid == "cubes" else grid,
+                             search=search, use_graph=graph, x_bins=1 if grid == "cubes" else None)
     ms = seconds_per_step(sim, steps, repeats) * 1e3
     pool = wp.get_mempool_used_mem_high(sim.device) if sim.device.is_cuda and wp.is_mempool_enabled(sim.device) else 0
     return {
         "scene": name, "device": sim.device.alias, "device_name": sim.device.name, "search": search,
         "grid": "-" if search == "all-pairs" else grid, "graph": bool(sim.use_graph),
         "particles": sim.particle_count, "fluid": sim.fluid_count, "l0": sim.model.l0, "dt": sim.dt,
+        "x_bins": sim.model.x_bins, "particle_lanes": sim.solver.neighbor_grid.particle_lanes,
+        "workers": sim.solver.workers,
         "ms_per_step": ms, "fluid_steps_per_s": sim.fluid_count / (ms * 1e-3),
         "time_to_fixed_s": ms * 1e-3 * math.ceil(FIXED_TIME / sim.dt),
         "device_peak_MiB": pool / 2**20,

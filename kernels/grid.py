@@ -31,7 +31,11 @@ def bin_particles(
     sorted_index: wp.array[wp.int32],
     status: wp.array[wp.int32],
 ):
-    """Check each fluid particle (NaN, outside the box), retire it if so, and key it by cell."""
+    """Check each fluid particle (NaN, outside the box), retire it if so, and key it by cell.
+
+    The key orders by cell and, inside a cell, by x-slab (``g.x_bins`` per cell): key =
+    (row * dims_x + cx) * x_bins + slab, so that a row of cells is one run of keys.
+    """
     i = wp.tid()
     k = kind[i]
     xi = x[i]
@@ -57,35 +61,71 @@ def bin_particles(
     key = sentinel
     if k != RETIRED:
         q = (xi - g.origin) * g.inv_cell
-        cx = wp.clamp(int(wp.floor(q[0])), 0, g.dims[0] - 1)
+        bins_x = g.dims[0] * g.x_bins
+        bx = wp.clamp(int(wp.floor(q[0] * float(g.x_bins))), 0, bins_x - 1)
         cy = wp.clamp(int(wp.floor(q[1])), 0, g.dims[1] - 1)
         cz = wp.clamp(int(wp.floor(q[2])), 0, g.dims[2] - 1)
-        key = (cz * g.dims[1] + cy) * g.dims[0] + cx
+        key = (cz * g.dims[1] + cy) * bins_x + bx
     cell_key[i] = key
     sorted_index[i] = i
 
 
 @wp.kernel
-def cell_bounds(
+def bin_bounds(
     cell_key: wp.array[wp.int32],
     count: int,
-    cell_start: wp.array[wp.int32],
+    x_bins: int,
+    cells: int,
+    bin_start: wp.array[wp.int32],
 ):
-    """cell_start[c] = first sorted slot whose key is >= c, for c in [0, cells] (a lower bound).
+    """bin_start[b] = first sorted slot whose key is >= b, for every slab b of every cell.
 
-    One thread per cell, a binary search over the sorted keys: O(log N) each, however large the
-    empty regions of the box (a per-particle fill would walk them serially).
+    One thread per cell: a binary search over the sorted keys finds the cell's first slot
+    (O(log N), however large the empty regions of the box, where a per-particle fill would walk
+    them serially), then a walk over the cell's own particles places its slabs' starts.
     """
     cell = wp.tid()
+    first = cell * x_bins
     lo = int(0)
     hi = count
     while lo < hi:
         mid = (lo + hi) // 2
-        if cell_key[mid] < cell:
+        if cell_key[mid] < first:
             lo = mid + 1
         else:
             hi = mid
-    cell_start[cell] = lo
+    for s in range(x_bins):
+        while lo < count and cell_key[lo] < first + s:
+            lo += 1
+        bin_start[first + s] = lo
+    if cell == cells - 1:
+        # the end of the last slab: every particle that is not retired (keys below the sentinel)
+        while lo < count and cell_key[lo] < cells * x_bins:
+            lo += 1
+        bin_start[cells * x_bins] = lo
+
+
+@wp.kernel
+def bin_bounds_serial(
+    cell_key: wp.array[wp.int32],
+    count: int,
+    bins: int,
+    bin_start: wp.array[wp.int32],
+):
+    """The same bin_start as :func:`bin_bounds`, by one thread walking the sorted keys once.
+
+    O(N + bins) in one pass: the CPU device's choice (one thread runs every kernel there, and a
+    binary search per cell costs it more than this walk).
+    """
+    b = int(0)
+    for k in range(count):
+        key = wp.min(cell_key[k], bins)
+        while b <= key:
+            bin_start[b] = k
+            b += 1
+    while b <= bins:
+        bin_start[b] = count
+        b += 1
 
 
 @wp.kernel

@@ -5,8 +5,13 @@ neighbour sources and one of two loop orders:
 
 - ``all-pairs``: every particle j (O(N^2)), the seed's "no search";
 - ``dense``: a cell grid of side re + 0.2 l0 covering the simulation box, particles sorted by
-  cell; the cells of one x-row are contiguous in the sorted order, so the 3^d stencil is read as
-  3^(d-1) contiguous ranges;
+  cell and, inside a cell, by which of its ``x_bins`` slabs along x they lie in. The cells of one
+  x-row are contiguous in the sorted order, so the 3^d stencil is read as 3^(d-1) contiguous
+  ranges; the slabs let each range be clipped to the part of the row within reach of i (the
+  seed's cubes, minus the particles of a neighbouring cube that provably lie beyond reach):
+  for a row at distance d_yz from i across y and z, only x within sqrt(reach^2 - d_yz^2) of i's,
+  and no row at all where d_yz >= reach. In 3D this reads about 190 candidates per particle
+  instead of the whole stencil's 330 (27 cubes of (2.3 l0)^3), for 39 neighbours within re;
 - ``hash``: Warp's ``wp.HashGrid`` with the same cell side.
 
 Loop orders: ``particle-loop`` (the textbook's: one thread per particle, which finds its cube and
@@ -15,7 +20,11 @@ particle in it, the neighbouring cubes; on the CPU device one kernel thread walk
 particles, so they share the same neighbour cubes while they are hot in cache).
 
 All kernels of one (grid, search) configuration are built into one Warp module, so a
-configuration costs one compilation however many passes it has.
+configuration costs one compilation however many passes it has. Every pass kernel numbers its
+threads ``first + tid * stride``, so that the CPU device, where one launch runs on one thread,
+can split a pass over several cores at once (each thread writes only its own particles'
+results): contiguous ranges of particles, or every W-th cube for the cell loop, whose cubes hold
+their particles unevenly (the top of the box is mostly empty).
 """
 
 import warp as wp
@@ -41,19 +50,30 @@ class NeighborGrid:
 
     hash_id: wp.uint64
     query_radius: float
-    cell_start: wp.array[wp.int32]  # first sorted slot of each cell; cell_start[cells] = end
+    bin_start: wp.array[wp.int32]  # first sorted slot of each x-slab of each cell; [bins] = end
     sorted_index: wp.array[wp.int32]  # particle index at each sorted slot
     origin: wp.vec3
     inv_cell: float
     dims: wp.vec3i
+    x_bins: int  # slabs per cell along x (1: cells only)
+    clip: int  # 1: clip the stencil to reach; 0: every particle of the 3^d cubes (the seed's)
+    in_cell_order: int  # 1: the particle arrays are in sorted order, slot k is particle k
     cell_lanes: int  # threads per cube in the cell loop
+    particle_lanes: int  # threads per particle in the dense particle loop (1: no partial sums)
+    partial_f: wp.array[float]  # partial sums of the lanes, particle_lanes per particle
+    partial_v: wp.array[wp.vec3]
+    partial_i: wp.array[wp.int32]
 
 
 class PassSpec:
     """One neighbour pass: its data struct, accumulator type, funcs and particle masks."""
 
-    def __init__(self, name, data_type, acc_type, init, pair, finish, targets, sources, short_range=False):
+    def __init__(self, name, data_type, acc_type, init, pair, finish, targets, sources, short_range=False,
+                 combine="add"):
         self.name = name
+        # How the partial results of a particle's lanes combine (their init is the identity of
+        # "add"; "min" takes init on every lane, which min leaves unchanged).
+        self.combine = combine
         # A short-range pass (the collision model) only needs neighbours within the collision
         # distance: the cells it reads are those within that distance plus the margin, mostly
         # 2 per axis instead of 3.
@@ -75,7 +95,7 @@ PASSES = (
     PassSpec("density", passes.DensityData, float, passes.density_init,
              passes.density_pair, passes.density_finish, MASK_FLUID_WALL, MASK_PRESENT),
     PassSpec("pmin", passes.PminData, float, passes.pmin_init,
-             passes.pmin_pair, passes.pmin_finish, MASK_FLUID, MASK_FLUID_WALL),
+             passes.pmin_pair, passes.pmin_finish, MASK_FLUID, MASK_FLUID_WALL, combine="min"),
     # seed eq. 10 + eq. 11
     PassSpec("gradient", passes.GradientData, wp.vec3, passes.gradient_init,
              passes.gradient_pair, passes.gradient_finish, MASK_FLUID, MASK_FLUID_WALL),
@@ -129,78 +149,158 @@ def _make_reach(short_range):
 
 
 def _make_process(spec, grid):
-    """The per-particle body of a pass: gather over i's neighbours, then finish."""
+    """The per-particle body of a pass: i's sum over its neighbours (lane ``lane`` of ``lanes``)."""
     visit = _make_visit(spec)
     pass_reach = _make_reach(spec.short_range)
     init = spec.init
-    finish = spec.finish
     data_type = spec.data_type
+    acc_type = spec.acc_type
 
     if grid == "dense":
 
         @wp.func
         def process(
             g: NeighborGrid, x: wp.array[wp.vec3], kind: wp.array[wp.int32], c: Constants,
-            d: data_type, i: int,
-        ):
+            d: data_type, i: int, lane: int, lanes: int,
+        ) -> acc_type:
             xi = x[i]
             acc = init(c, d, i)
-            # The cells within reach of i's current position; only j's drift since the build
-            # needs the margin, so reach = re + 0.2 l0 is one cell side: 3 cells per axis.
-            reach = pass_reach(g, c)
-            lo = (xi - wp.vec3(reach) - g.origin) * g.inv_cell
-            hi = (xi + wp.vec3(reach) - g.origin) * g.inv_cell
-            x0 = wp.max(int(wp.floor(lo[0])), 0)
-            x1 = wp.min(int(wp.floor(hi[0])), g.dims[0] - 1)
-            y0 = wp.max(int(wp.floor(lo[1])), 0)
-            y1 = wp.min(int(wp.floor(hi[1])), g.dims[1] - 1)
-            z0 = wp.max(int(wp.floor(lo[2])), 0)
-            z1 = wp.min(int(wp.floor(hi[2])), g.dims[2] - 1)
-            if x0 <= x1:
-                for kz in range(z0, z1 + 1):
-                    for ky in range(y0, y1 + 1):
-                        row = (kz * g.dims[1] + ky) * g.dims[0]
-                        for k in range(g.cell_start[row + x0], g.cell_start[row + x1 + 1]):
-                            acc = visit(c, d, x, kind, i, xi, g.sorted_index[k], acc)
-            finish(c, d, i, xi, acc)
+            # Everything in cell units. Only j's drift since the build needs the margin, so the
+            # reach re + 0.2 l0 is one cell side: 3 cells per axis, fewer once clipped.
+            q = (xi - g.origin) * g.inv_cell
+            rc = pass_reach(g, c) * g.inv_cell
+            rc2 = rc * rc
+            y0 = wp.max(int(wp.floor(q[1] - rc)), 0)
+            y1 = wp.min(int(wp.floor(q[1] + rc)), g.dims[1] - 1)
+            z0 = wp.max(int(wp.floor(q[2] - rc)), 0)
+            z1 = wp.min(int(wp.floor(q[2] + rc)), g.dims[2] - 1)
+            bins_x = g.dims[0] * g.x_bins
+            fb = float(g.x_bins)
+            r = int(0)  # rows in turn: lane l of a particle's lanes reads rows l, l + lanes, ...
+            for kz in range(z0, z1 + 1):
+                dz = wp.max(wp.max(float(kz) - q[2], q[2] - float(kz + 1)), 0.0)
+                for ky in range(y0, y1 + 1):
+                    dy = wp.max(wp.max(float(ky) - q[1], q[1] - float(ky + 1)), 0.0)
+                    h2 = rc2 - dy * dy - dz * dz
+                    if g.clip == 0:
+                        h2 = rc2
+                    if r % lanes != lane:
+                        h2 = 0.0
+                    r += 1
+                    if h2 > 0.0:
+                        h = wp.sqrt(h2)
+                        b0 = wp.max(int(wp.floor((q[0] - h) * fb)), 0)
+                        b1 = wp.min(int(wp.floor((q[0] + h) * fb)), bins_x - 1)
+                        if b0 <= b1:
+                            row = (kz * g.dims[1] + ky) * bins_x
+                            for k in range(g.bin_start[row + b0], g.bin_start[row + b1 + 1]):
+                                j = k
+                                if g.in_cell_order == 0:
+                                    j = g.sorted_index[k]
+                                acc = visit(c, d, x, kind, i, xi, j, acc)
+            return acc
 
     elif grid == "hash":
 
         @wp.func
         def process(
             g: NeighborGrid, x: wp.array[wp.vec3], kind: wp.array[wp.int32], c: Constants,
-            d: data_type, i: int,
-        ):
+            d: data_type, i: int, lane: int, lanes: int,
+        ) -> acc_type:
             xi = x[i]
             acc = init(c, d, i)
-            query = wp.hash_grid_query(g.hash_id, xi, pass_reach(g, c))
-            j = int(0)
-            while wp.hash_grid_query_next(query, j):
-                acc = visit(c, d, x, kind, i, xi, j, acc)
-            finish(c, d, i, xi, acc)
+            if lane == 0:  # one query per particle: the other lanes, if any, add nothing
+                query = wp.hash_grid_query(g.hash_id, xi, pass_reach(g, c))
+                j = int(0)
+                while wp.hash_grid_query_next(query, j):
+                    acc = visit(c, d, x, kind, i, xi, j, acc)
+            return acc
 
     elif grid == "all-pairs":
 
         @wp.func
         def process(
             g: NeighborGrid, x: wp.array[wp.vec3], kind: wp.array[wp.int32], c: Constants,
-            d: data_type, i: int,
-        ):
+            d: data_type, i: int, lane: int, lanes: int,
+        ) -> acc_type:
             xi = x[i]
             acc = init(c, d, i)
-            for j in range(x.shape[0]):
+            for j in range(lane, x.shape[0], lanes):
                 acc = visit(c, d, x, kind, i, xi, j, acc)
-            finish(c, d, i, xi, acc)
+            return acc
 
     else:
         raise ValueError(f"unknown grid {grid!r}; expected one of {GRIDS}")
     return process
 
 
+@wp.func
+def _store_partial(g: NeighborGrid, k: int, acc: float):
+    g.partial_f[k] = acc
+
+
+@wp.func
+def _store_partial(g: NeighborGrid, k: int, acc: wp.vec3):
+    g.partial_v[k] = acc
+
+
+@wp.func
+def _store_partial(g: NeighborGrid, k: int, acc: int):
+    g.partial_i[k] = acc
+
+
+def _make_combine(spec, grid, module):
+    """Kernel that combines a particle's lane partials (in lane order: deterministic) and finishes."""
+    acc_type = spec.acc_type
+    data_type = spec.data_type
+    targets = spec.targets
+    finish = spec.finish
+    use_min = spec.combine == "min"
+    if acc_type is float:
+
+        @wp.func
+        def load(g: NeighborGrid, k: int) -> float:
+            return g.partial_f[k]
+
+    elif acc_type is wp.vec3:
+
+        @wp.func
+        def load(g: NeighborGrid, k: int) -> wp.vec3:
+            return g.partial_v[k]
+
+    else:
+
+        @wp.func
+        def load(g: NeighborGrid, k: int) -> int:
+            return g.partial_i[k]
+
+    @wp.func
+    def combine(a: acc_type, b: acc_type) -> acc_type:
+        if wp.static(use_min):
+            return wp.min(a, b)
+        return a + b
+
+    @wp.kernel(module=module, name=f"{spec.name}_{grid}_combine".replace("-", "_"))
+    def kernel(
+        g: NeighborGrid, x: wp.array[wp.vec3], kind: wp.array[wp.int32], c: Constants,
+        d: data_type, first: int, stride: int,
+    ):
+        i = first + wp.tid() * stride
+        if in_mask(kind[i], targets):
+            lanes = g.particle_lanes
+            acc = load(g, i * lanes)
+            for lane in range(1, lanes):
+                acc = combine(acc, load(g, i * lanes + lane))
+            finish(c, d, i, x[i], acc)
+
+    return kernel
+
+
 def _make_kernel(spec, grid, search, module):
     process = _make_process(spec, grid)
     data_type = spec.data_type
     targets = spec.targets
+    finish = spec.finish
     name = f"{spec.name}_{grid}_{search}".replace("-", "_")
 
     if search == "particle-loop":
@@ -208,11 +308,20 @@ def _make_kernel(spec, grid, search, module):
         @wp.kernel(module=module, name=name)
         def kernel(
             g: NeighborGrid, x: wp.array[wp.vec3], kind: wp.array[wp.int32], c: Constants,
-            d: data_type,
+            d: data_type, first: int, stride: int,
         ):
-            i = wp.tid()
+            # particle_lanes threads per particle (consecutive threads), each reading its share
+            # of the stencil's rows into a partial sum that the combine kernel then finishes: on a
+            # GPU, small scenes get enough threads to hide memory latency. One lane: finish here.
+            t = first + wp.tid() * stride
+            lanes = g.particle_lanes
+            i = t // lanes
             if in_mask(kind[i], targets):
-                process(g, x, kind, c, d, i)
+                acc = process(g, x, kind, c, d, i, t - i * lanes, lanes)
+                if lanes == 1:
+                    finish(c, d, i, x[i], acc)
+                else:
+                    _store_partial(g, t, acc)
 
     elif search == "cell-loop":
         if grid != "dense":
@@ -221,19 +330,21 @@ def _make_kernel(spec, grid, search, module):
         @wp.kernel(module=module, name=name)
         def kernel(
             g: NeighborGrid, x: wp.array[wp.vec3], kind: wp.array[wp.int32], c: Constants,
-            d: data_type,
+            d: data_type, first: int, stride: int,
         ):
             # A group of cell_lanes threads per cube (one thread on the CPU): the lanes take the
             # cube's particles in turn, and all of them read the same neighbour cubes, which on a
             # GPU the group's warp then shares through L1 instead of fetching them per particle.
-            t = wp.tid()
+            t = first + wp.tid() * stride
             cell = t // g.cell_lanes
-            k = g.cell_start[cell] + t - cell * g.cell_lanes
-            end = g.cell_start[cell + 1]
+            k = g.bin_start[cell * g.x_bins] + t - cell * g.cell_lanes
+            end = g.bin_start[(cell + 1) * g.x_bins]
             while k < end:
-                i = g.sorted_index[k]
+                i = k
+                if g.in_cell_order == 0:
+                    i = g.sorted_index[k]
                 if in_mask(kind[i], targets):
-                    process(g, x, kind, c, d, i)
+                    finish(c, d, i, x[i], process(g, x, kind, c, d, i, 0, 1))
                 k += g.cell_lanes
 
     else:
@@ -250,5 +361,9 @@ def neighbor_kernels(grid: str, search: str) -> dict:
     if key not in _CACHE:
         module = wp.get_module(f"mpswarp_{grid}_{search}".replace("-", "_"))
         module.options.update(_MODULE_OPTIONS)
-        _CACHE[key] = {spec.name: _make_kernel(spec, grid, search, module) for spec in PASSES}
+        kernels = {spec.name: _make_kernel(spec, grid, search, module) for spec in PASSES}
+        if search == "particle-loop":
+            for spec in PASSES:
+                kernels[spec.name + ":combine"] = _make_combine(spec, grid, module)
+        _CACHE[key] = kernels
     return _CACHE[key]

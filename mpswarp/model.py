@@ -18,7 +18,8 @@ from .scene import VELOCITY_COURANT_LIMIT, Scene
 # corrected x, u, cell-ordered x, u; P_min, neighbour count), the model's kinds and the identity
 # order, the sort's double-length keys and values, and the hash grid's arrays.
 BYTES_PER_PARTICLE = 2 * (12 + 12 + 4 + 4 + 4 + 4) + (6 * 12 + 4 + 4) + 4 + 4 + 16 + 16
-BYTES_PER_CELL = 4
+BYTES_PER_CELL = 4  # per slab of a cell
+X_BINS = 4  # slabs per cell: 0.575 l0 wide for re = 2.1 l0
 
 
 def _free_memory(device: wp.context.Device) -> int:
@@ -77,11 +78,12 @@ class Model:
         box_lo, box_hi: The simulation box (tank, walls and headroom) [m], 3 components.
         cell_size: Neighbour cell side re + 0.2 l0 [m].
         grid_dims: Cells per axis (1 along z in 2D).
+        x_bins: Slabs per cell along x in the dense grid's sort (1: whole cells, the seed's stencil).
         constants: The :class:`Constants` struct the kernels receive.
     """
 
     def __init__(self, scene: Scene, device: str | wp.context.Device | None = None,
-                 particles: Particles | None = None):
+                 particles: Particles | None = None, x_bins: int | None = None):
         scene.validate()
         if scene.time_step_adaptation:
             # Here, not in validate(): listing or loading a scene is not running it.
@@ -114,6 +116,12 @@ class Model:
             self.grid_origin[2] = -0.5 * self.cell_size
         self.grid_dims = dims
         self.cell_count = math.prod(dims)
+        # Slabs per cell along x in the sort key: the passes then read, of each row of cells,
+        # only the slabs within reach (kernels/neighbors.py). 1 keeps whole cells (the seed's).
+        self.x_bins = X_BINS if x_bins is None else int(x_bins)
+        if self.x_bins < 1:
+            raise ValueError(f"x_bins must be >= 1, got {self.x_bins}")
+        self.bin_count = self.cell_count * self.x_bins
 
         if particles is None:
             counts = count_particles(scene)
@@ -138,9 +146,10 @@ class Model:
             raise SceneError("fluid", "the fluid blocks hold no lattice site (smaller than l0?)")
         if total >= 2**30:
             raise SceneError("particle_spacing", f"{total:,} particles exceed the int32 index range of the grid sort")
-        if self.cell_count >= 2**31 - 1:
-            raise SceneError("particle_spacing", f"{self.cell_count:,} grid cells exceed the int32 cell index range")
-        need = total * BYTES_PER_PARTICLE + (self.cell_count + 1) * BYTES_PER_CELL
+        if self.bin_count >= 2**31 - 1:
+            raise SceneError("particle_spacing",
+                             f"{self.cell_count:,} grid cells x {self.x_bins} slabs exceed the int32 key range")
+        need = total * BYTES_PER_PARTICLE + (self.bin_count + 1) * BYTES_PER_CELL
         have = _free_memory(self.device)
         if need > have:
             raise SceneError("particle_spacing",

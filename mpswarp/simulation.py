@@ -64,6 +64,10 @@ class Simulation:
         search: Override the scene's neighbour loop.
         use_graph: Replay the step as a CUDA graph (CUDA only); default True on CUDA.
         particles: Initial particles to use instead of the scene's lattice (fluid first).
+        x_bins: Slabs per cell along x in the dense grid (default 4; 1 reads every particle of the
+            3^d cubes, the seed's stencil, as the search benchmark compares).
+        workers: CPU device only: threads that share each neighbour pass (default: the cores
+            this process may use; results do not depend on it).
 
     Example:
         >>> sim = Simulation("dam_break_2d", device="cpu")
@@ -73,10 +77,11 @@ class Simulation:
 
     def __init__(self, scene: Scene | str | Path | None = None, device: str | None = None,
                  grid: str | None = None, search: str | None = None, use_graph: bool | None = None,
-                 particles: Particles | None = None):
+                 particles: Particles | None = None, x_bins: int | None = None,
+                 workers: int | None = None):
         self.scene = resolve_scene(scene)
-        self.model = Model(self.scene, device, particles=particles)
-        self.solver = Solver(self.model, grid=grid, search=search)
+        self.model = Model(self.scene, device, particles=particles, x_bins=x_bins)
+        self.solver = Solver(self.model, grid=grid, search=search, workers=workers)
         self.device = self.model.device
         self.dt = self.model.dt
         self._states = [self.model.state(), self.model.state()]

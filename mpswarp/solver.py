@@ -2,12 +2,21 @@
 
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 import warp as wp
 
 from .kernels import grid as grid_kernels
 from .kernels import integrate
-from .kernels.common import STATUS_SIZE
+from .kernels.common import (
+    STATUS_ESCAPED_COUNT,
+    STATUS_MARGIN_COUNT,
+    STATUS_NAN_COUNT,
+    STATUS_SIZE,
+    STATUS_STEP,
+)
 from .kernels.neighbors import NeighborGrid, neighbor_kernels
 from .kernels.passes import (
     CollisionData,
@@ -24,6 +33,15 @@ _INT_MAX = np.iinfo(np.int32).max
 _STATUS_INIT = np.array([0, _INT_MAX, _INT_MAX, 0, _INT_MAX, _INT_MAX, 0, _INT_MAX, _INT_MAX, 0],
                         dtype=np.int32)
 assert len(_STATUS_INIT) == STATUS_SIZE
+_FLAG_SLOTS = (STATUS_MARGIN_COUNT, STATUS_ESCAPED_COUNT, STATUS_NAN_COUNT)  # count, first particle, first step
+
+
+def cpu_workers() -> int:
+    """Cores this process may use: the CPU device splits each neighbour pass over them."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)
 
 
 class Solver:
@@ -33,12 +51,17 @@ class Solver:
         model: The scene's model.
         grid: ``"dense"`` or ``"hash"``; defaults to the scene's.
         search: ``"particle-loop"``, ``"cell-loop"`` or ``"all-pairs"``; defaults to the scene's.
+        workers: CPU device only: threads that share each neighbour pass (default: the cores
+            this process may use). Warp runs a CPU launch on one thread and releases Python's
+            lock while it runs, so the pass is launched as that many contiguous ranges at once;
+            results do not depend on the number (every particle's sums run in the same order).
 
     Everything is allocated here, nothing in :meth:`step`, so that a step can be captured in a
     CUDA graph.
     """
 
-    def __init__(self, model: Model, grid: str | None = None, search: str | None = None):
+    def __init__(self, model: Model, grid: str | None = None, search: str | None = None,
+                 workers: int | None = None):
         self.model = model
         num = model.scene.numerics
         self.grid = grid or num.grid
@@ -65,8 +88,14 @@ class Solver:
         self.neighbor_count = wp.zeros(n, dtype=wp.int32, device=dev)
         self.cell_key = wp.zeros(2 * n, dtype=wp.int32, device=dev)
         self.sorted_index = wp.zeros(2 * n, dtype=wp.int32, device=dev)
-        self.cell_start = wp.zeros(model.cell_count + 1, dtype=wp.int32, device=dev)
+        self.bin_start = wp.zeros(model.bin_count + 1, dtype=wp.int32, device=dev)
         self.status = wp.array(_STATUS_INIT, dtype=wp.int32, device=dev)
+        self.workers = 1 if dev.is_cuda else max(1, int(workers or cpu_workers()))
+        self._pool = ThreadPoolExecutor(self.workers) if self.workers > 1 else None
+        # Warp's CPU atomics are plain read-modify-writes: each worker raises its flags in its own
+        # status array (kept at the same step count), and read_status merges them.
+        self.worker_status = [self.status] + [wp.array(_STATUS_INIT, dtype=wp.int32, device=dev)
+                                              for _ in range(self.workers - 1)]
         self.identity = wp.array(np.arange(n, dtype=np.int32), dtype=wp.int32, device=dev)
         # The dense grid sorts the particles into cell order every step (coalesced neighbour reads).
         self.reorder = self.grid == "dense" and self.search != "all-pairs"
@@ -75,11 +104,14 @@ class Solver:
 
         g = NeighborGrid()
         g.query_radius = model.cell_size
-        g.cell_start = self.cell_start
+        g.bin_start = self.bin_start
         g.sorted_index = self.sorted_index
         g.origin = wp.vec3(*model.grid_origin)
         g.inv_cell = 1.0 / model.cell_size
         g.dims = wp.vec3i(*model.grid_dims)
+        g.x_bins = model.x_bins
+        g.clip = 1 if model.x_bins > 1 else 0
+        g.in_cell_order = 0
         # Cell loop: one thread per cube on the CPU; on a GPU a group of lanes per cube, about as
         # many as a cube holds particles (cube side 2.3 l0: ~5 in 2D, ~12 in 3D).
         g.cell_lanes = 1 if not dev.is_cuda else (8 if model.dimension == 2 else 16)
@@ -90,6 +122,37 @@ class Solver:
             self.hash_grid.reserve(n)
             g.hash_id = self.hash_grid.id
         self.neighbor_grid = g
+        # Threads per block of the neighbour passes on CUDA (benchmarks/gpu_step.py compares).
+        self.block_dim = 256
+        g.particle_lanes = 1
+        self.set_particle_lanes(self.default_particle_lanes())
+
+    def default_particle_lanes(self) -> int:
+        """Threads per particle in the dense particle loop: 1 on the CPU and for large scenes.
+
+        A small scene on a GPU has too few particles to hide memory latency (25,000 fluid
+        particles are ~6 warps per streaming multiprocessor), so each particle's stencil rows
+        are shared by several threads there: one per row (3^(d-1)) below 2^20 particles.
+        """
+        m = self.model
+        if not m.device.is_cuda or self.grid != "dense" or self.search != "particle-loop":
+            return 1
+        return 3 ** (m.dimension - 1) if m.particle_count < 2**20 else 1
+
+    def set_particle_lanes(self, lanes: int) -> None:
+        """Use ``lanes`` threads per particle in the dense particle loop (their partial sums are
+        combined in lane order, so the results do not depend on thread timing)."""
+        lanes = int(lanes)
+        if lanes < 1:
+            raise ValueError(f"particle lanes must be >= 1, got {lanes}")
+        if lanes > 1 and (self.grid != "dense" or self.search != "particle-loop"):
+            raise ValueError("several lanes per particle need the dense grid's particle loop")
+        g, dev = self.neighbor_grid, self.model.device
+        size = self.model.particle_count * lanes if lanes > 1 else 1
+        g.partial_f = wp.zeros(size, dtype=float, device=dev)
+        g.partial_v = wp.zeros(size, dtype=wp.vec3, device=dev)
+        g.partial_i = wp.zeros(size, dtype=wp.int32, device=dev)
+        g.particle_lanes = lanes
 
     # -- the step ------------------------------------------------------------------------
     def step(self, state_in: State, state_out: State, dt: float) -> None:
@@ -116,28 +179,29 @@ class Solver:
         predict.u, predict.ids, predict.x_star, predict.u_star = u, ids, self.x_star, self.u_star
         predict.status, predict.dt = self.status, dt
         if self.viscous:
-            self.gather("viscosity", x, predict, kind)  # eqs. 7 and 6
+            self.gather("viscosity", x, predict, kind, self.reorder)  # eqs. 7 and 6
         else:
             wp.launch(integrate.predict, dim=m.particle_count, device=m.device,  # eq. 6, nu = 0
                       inputs=[x, kind, m.constants, predict])
         density = DensityData()
         density.n, density.p = state_out.particle_n, state_out.particle_p
-        self.gather("density", self.x_star, density, kind)  # eqs. 9 and 8
+        self.gather("density", self.x_star, density, kind, self.reorder)  # eqs. 9 and 8
         if self.pmin:
             pmin = PminData()
             pmin.p, pmin.p_min = state_out.particle_p, self.p_min
-            self.gather("pmin", self.x_star, pmin, kind)
+            self.gather("pmin", self.x_star, pmin, kind, self.reorder)
         grad = GradientData()
         grad.p, grad.p_min, grad.u_star = state_out.particle_p, self.p_min, self.u_star
         grad.x_ref, grad.ids, grad.x_out, grad.u_out = x, ids, x_corr, u_corr
         grad.status, grad.dt = self.status, dt
-        self.gather("gradient", self.x_star, grad, kind)  # eqs. 10 and 11
+        self.gather("gradient", self.x_star, grad, kind, self.reorder)  # eqs. 10 and 11
         if self.collision:
             col = CollisionData()
             col.kind, col.u = kind, u_corr
             col.x_out, col.u_out, col.dt = state_out.particle_x, state_out.particle_u, dt
-            self.gather("collision", x_corr, col, kind)  # METHOD.md step 6
-        wp.launch(grid_kernels.advance_step_counter, dim=1, inputs=[self.status], device=m.device)
+            self.gather("collision", x_corr, col, kind, self.reorder)  # METHOD.md step 6
+        for status in self.worker_status:
+            wp.launch(grid_kernels.advance_step_counter, dim=1, inputs=[status], device=m.device)
 
     def build_grid(self, x: wp.array, kind: wp.array | None = None, ids: wp.array | None = None) -> None:
         """Check and bin the particles, then build the neighbour structure on the device.
@@ -150,24 +214,65 @@ class Solver:
         kind = m.particle_kind if kind is None else kind
         ids = self.identity if ids is None else ids
         wp.launch(grid_kernels.bin_particles, dim=n, device=m.device,
-                  inputs=[x, m.constants, self.neighbor_grid, m.cell_count, ids],
+                  inputs=[x, m.constants, self.neighbor_grid, m.bin_count, ids],
                   outputs=[kind, self.cell_key, self.sorted_index, self.status])
         if self.search == "all-pairs":
             return
         if self.grid == "dense":
             wp.utils.radix_sort_pairs(self.cell_key, self.sorted_index, n)
-            wp.launch(grid_kernels.cell_bounds, dim=m.cell_count + 1, device=m.device,
-                      inputs=[self.cell_key, n], outputs=[self.cell_start])
+            if m.device.is_cuda:  # one thread per cell, a binary search each
+                wp.launch(grid_kernels.bin_bounds, dim=m.cell_count, device=m.device,
+                          inputs=[self.cell_key, n, m.x_bins, m.cell_count], outputs=[self.bin_start])
+            else:  # one walk over the sorted keys
+                wp.launch(grid_kernels.bin_bounds_serial, dim=1, device=m.device,
+                          inputs=[self.cell_key, n, m.bin_count], outputs=[self.bin_start])
         else:
             self.hash_grid.build(x, m.cell_size)
 
-    def gather(self, name: str, x: wp.array, data, kind: wp.array | None = None) -> None:
-        """Launch neighbour pass ``name`` over positions x (a grid for x must have been built)."""
+    def gather(self, name: str, x: wp.array, data, kind: wp.array | None = None, cell_order: bool = False) -> None:
+        """Launch neighbour pass ``name`` over positions x (a grid for x must have been built).
+
+        ``cell_order``: x and the pass's arrays are in the grid's sorted order (the step's), so
+        neighbours are read by slot without the ``sorted_index`` indirection.
+        """
         m = self.model
         kind = m.particle_kind if kind is None else kind
-        dim = m.cell_count * self.neighbor_grid.cell_lanes if self.search == "cell-loop" else m.particle_count
-        wp.launch(self.kernels[name], dim=dim, device=m.device,
-                  inputs=[self.neighbor_grid, x, kind, m.constants, data])
+        g = self.neighbor_grid
+        g.in_cell_order = 1 if cell_order else 0
+        dim = m.cell_count * g.cell_lanes if self.search == "cell-loop" else m.particle_count
+        lanes = g.particle_lanes
+        if lanes > 1:
+            self._run(self.kernels[name], dim * lanes, [g, x, kind, m.constants, data])
+            self._run(self.kernels[name + ":combine"], dim, [g, x, kind, m.constants, data])
+        else:
+            self._run(self.kernels[name], dim, [g, x, kind, m.constants, data])
+
+    def _run(self, kernel, dim: int, inputs: list) -> None:
+        """Launch a pass kernel, split over the worker threads on the CPU."""
+        m = self.model
+        data = inputs[-1]
+        workers = self.workers
+        if workers == 1 or dim < 2 * workers:
+            wp.launch(kernel, dim=dim, device=m.device, inputs=[*inputs, 0, 1], block_dim=self.block_dim)
+            return
+        # CPU: each launch packed here, run on a worker thread: contiguous ranges of particles,
+        # or every workers-th cube (cubes hold their particles unevenly).
+        if self.search == "cell-loop":
+            ranges = [(w, workers, len(range(w, dim, workers))) for w in range(workers)]
+        else:
+            bounds = [dim * w // workers for w in range(workers + 1)]
+            ranges = [(bounds[w], 1, bounds[w + 1] - bounds[w]) for w in range(workers)]
+        flags = getattr(data, "status", None)
+        launches = []
+        for w, (first, stride, count) in enumerate(ranges):
+            if flags is not None:
+                data.status = self.worker_status[w]
+            launches.append(wp.launch(kernel, dim=count, device=m.device,
+                                      inputs=[*inputs, first, stride], record_cmd=True))
+        if flags is not None:
+            data.status = flags
+        for job in [self._pool.submit(cmd.launch) for cmd in launches]:
+            job.result()
 
     # -- diagnostics ---------------------------------------------------------------------
     def count_neighbors(self, x: wp.array) -> np.ndarray:
@@ -182,19 +287,25 @@ class Solver:
         return self.neighbor_count.numpy()
 
     def read_status(self) -> np.ndarray:
-        """The device's check counters (one host synchronisation)."""
-        return self.status.numpy()
+        """The device's check counters (one host synchronisation), the workers' merged."""
+        status = self.status.numpy()
+        for other in self.worker_status[1:]:
+            more = other.numpy()
+            for slot in _FLAG_SLOTS:
+                status[slot] += more[slot]
+                status[slot + 1: slot + 3] = np.minimum(status[slot + 1: slot + 3], more[slot + 1: slot + 3])
+        return status
 
     def clear_flags(self) -> None:
         """Reset the check counters, keeping the device step counter."""
-        status = self.status.numpy()
         init = _STATUS_INIT.copy()
-        init[-1] = status[-1]
-        self.status.assign(init)
+        init[STATUS_STEP] = self.status.numpy()[STATUS_STEP]
+        for status in self.worker_status:
+            status.assign(init)
 
     def check_positions(self, state: State) -> None:
         """Run the escape and NaN checks on positions that no step has binned yet."""
         m = self.model
         wp.launch(grid_kernels.bin_particles, dim=m.particle_count, device=m.device,
-                  inputs=[state.particle_x, m.constants, self.neighbor_grid, m.cell_count, state.particle_id],
+                  inputs=[state.particle_x, m.constants, self.neighbor_grid, m.bin_count, state.particle_id],
                   outputs=[state.particle_kind, self.cell_key, self.sorted_index, self.status])

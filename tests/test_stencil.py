@@ -1,0 +1,113 @@
+"""The dense grid's clipped stencil, its bounds kernels and the CPU device's worker threads.
+
+The references here cannot share the code under test's shortcuts: the whole 3^d cubes (every
+candidate the seed's search reads), a per-bin count from numpy, and one thread doing all the work.
+"""
+
+import numpy as np
+import pytest
+import warp as wp
+
+import mpswarp
+from conftest import small_scene
+from mpswarp import SimulationError
+from mpswarp.kernels import grid as grid_kernels
+from mpswarp.particles import generate_particles
+
+
+def scene_3d():
+    return small_scene("dam_break_3d", particle_spacing=0.025)
+
+
+def positions_after(scene, steps, device, clip=None, **kwargs):
+    sim = mpswarp.Simulation(scene, device=device, **kwargs)
+    if clip is not None:
+        sim.solver.neighbor_grid.clip = clip
+    sim.step(steps)
+    return sim.particle_positions()
+
+
+@pytest.mark.parametrize("name", ["dam_break_2d", "dam_break_3d"])
+def test_clipped_stencil_skips_only_particles_beyond_reach(name, device):
+    """Clipping the rows to reach drops only candidates that contribute nothing, so the run is
+    bit for bit the one that reads every particle of the 3^d cubes in the same order."""
+    scene = scene_3d() if name == "dam_break_3d" else small_scene(particle_spacing=0.146 / 16)
+    clipped = positions_after(scene, 40, device, clip=1)
+    whole = positions_after(scene, 40, device, clip=0)
+    assert np.array_equal(clipped, whole)
+
+
+def test_x_slabs_change_only_the_summation_order(device):
+    """Sorting a cell's particles by x-slab reorders each sum, and nothing else: after 40 steps
+    the run agrees with the seed's whole-cube order (x_bins = 1) to float32 rounding."""
+    scene = scene_3d()
+    slabs = positions_after(scene, 40, device, x_bins=4)
+    cubes = positions_after(scene, 40, device, x_bins=1)
+    assert np.abs(slabs - cubes).max() < 1e-4 * scene.l0
+
+
+def test_bin_bounds_kernels_agree_with_numpy():
+    """Both bounds kernels (a binary search per cell, and the CPU's one walk) give numpy's
+    first slot of every bin, empty bins and the sentinel of retired particles included."""
+    rng = np.random.default_rng(3)
+    cells, x_bins, n = 50, 4, 300
+    bins = cells * x_bins
+    keys = np.sort(np.concatenate([rng.integers(0, bins // 2, n - 20), rng.integers(bins - 8, bins, 10),
+                                   np.full(10, bins)])).astype(np.int32)  # a gap, a dense end, 10 retired
+    ref = np.searchsorted(keys, np.arange(bins + 1), side="left")
+    ref[bins] = np.count_nonzero(keys < bins)
+    key_arr = wp.array(keys, dtype=wp.int32, device="cpu")
+    a = wp.full(bins + 1, -1, dtype=wp.int32, device="cpu")
+    b = wp.full(bins + 1, -1, dtype=wp.int32, device="cpu")
+    wp.launch(grid_kernels.bin_bounds, dim=cells, inputs=[key_arr, n, x_bins, cells], outputs=[a], device="cpu")
+    wp.launch(grid_kernels.bin_bounds_serial, dim=1, inputs=[key_arr, n, bins], outputs=[b], device="cpu")
+    np.testing.assert_array_equal(a.numpy(), ref)
+    np.testing.assert_array_equal(b.numpy(), ref)
+
+
+@pytest.mark.parametrize("search", ["particle-loop", "cell-loop"])
+def test_cpu_workers_do_not_change_results(search):
+    """A pass split over 1, 2 or 3 worker threads gives the same bits: every particle's sums
+    run in the same order, whichever thread runs them."""
+    scene = small_scene(particle_spacing=0.146 / 16)
+    runs = [positions_after(scene, 30, "cpu", search=search, workers=w) for w in (1, 2, 3)]
+    assert np.array_equal(runs[0], runs[1]) and np.array_equal(runs[0], runs[2])
+
+
+def test_cpu_workers_merge_their_flags():
+    """Two particles break the grid margin, one at the bottom and one at the top of the column,
+    so in different workers' ranges of the cell order: the error names the lower particle id
+    and gives the same count as one thread does."""
+    scene = small_scene(particle_spacing=0.146 / 8)
+    p = generate_particles(scene)
+    fluid = np.flatnonzero(p.kinds == mpswarp.FLUID)
+    low, high = fluid[np.argmin(p.positions[fluid, 1])], fluid[np.argmax(p.positions[fluid, 1])]
+    v = 0.5 * scene.l0 / scene.time_step
+    p.velocities[[low, high], 0] = v
+    messages = []
+    for workers in (1, 2, 3):
+        sim = mpswarp.Simulation(scene, device="cpu", particles=p, workers=workers)
+        with pytest.raises(SimulationError, match=rf"step 0: .* margin .*particle {min(low, high)} ") as err:
+            sim.step(1)
+        messages.append(str(err.value))
+    assert messages[1] == messages[0] and messages[2] == messages[0]
+
+
+@pytest.mark.parametrize("lanes", [2, 9])
+def test_lanes_per_particle_sum_the_same_neighbours(lanes, device):
+    """Several threads per particle (the GPU's choice for small scenes) each sum a share of the
+    stencil's rows; combined, they count exactly the brute-force neighbours and the run agrees
+    with one thread per particle to float32 rounding (pmin gradient included: a min, not a sum)."""
+    scene = small_scene("dam_break_3d", particle_spacing=0.025, physics={"pressure_gradient": "pmin"})
+    one = mpswarp.Simulation(scene, device=device)
+    one.solver.set_particle_lanes(1)
+    many = mpswarp.Simulation(scene, device=device)
+    many.solver.set_particle_lanes(lanes)
+    x = wp.array(one.model.initial_x, dtype=wp.vec3, device=device)
+    pos = one.model.initial_x.astype(np.float64)
+    d2 = ((pos[:, None, :] - pos[None, :, :]) ** 2).sum(-1)
+    brute = ((d2 < one.model.re ** 2) & (d2 > 0)).sum(1)
+    np.testing.assert_array_equal(many.solver.count_neighbors(x), brute)
+    one.step(40)
+    many.step(40)
+    assert np.abs(one.particle_positions() - many.particle_positions()).max() < 1e-4 * scene.l0
