@@ -118,10 +118,11 @@ def main() -> None:
               f"{search:13s} {row['grid']:5s} {row['ms_per_step']:9.3f} ms/step "
               f"{row['fluid_steps_per_s']:10.3g} fluid-steps/s  to {FIXED_TIME:g} s: {row['time_to_fixed_s']:8.2f} s  "
               f"dev {row['device_peak_MiB']:7.1f} MiB  host {row['host_peak_MiB']:7.1f} MiB", flush=True)
+        write(rows, tag, plot=False)  # tables so far: a run cut short keeps what it measured
     write(rows, tag)
 
 
-def write(rows, tag):
+def write(rows, tag, plot=True):
     if not rows:
         return
     csv_path = RESULTS / f"search_{tag}.csv"
@@ -139,7 +140,12 @@ def write(rows, tag):
         lines.append(f"| {r['scene']} | {r['particles']:,} | {r['fluid']:,} | {r['search']} | {r['grid']} | "
                      f"{r['ms_per_step']:.3f} | {r['fluid_steps_per_s']:.3g} | {r['time_to_fixed_s']:.2f} | "
                      f"{r['device_peak_MiB']:.1f} | {r['host_peak_MiB']:.0f} |")
-    (RESULTS / f"search_{tag}.md").write_text("\n".join(lines) + "\n")
+    md_path = RESULTS / f"search_{tag}.md"
+    md_tmp = md_path.with_name(md_path.name + ".tmp")
+    md_tmp.write_text("\n".join(lines) + "\n")
+    os.replace(md_tmp, md_path)
+    if not plot:
+        return
     try:
         import matplotlib
 

@@ -128,16 +128,15 @@ class Solver:
         self.set_particle_lanes(self.default_particle_lanes())
 
     def default_particle_lanes(self) -> int:
-        """Threads per particle in the dense particle loop: 1 on the CPU and for large scenes.
+        """Threads per particle in the dense particle loop: 1 (one thread finishes its particle).
 
-        A small scene on a GPU has too few particles to hide memory latency (25,000 fluid
-        particles are ~6 warps per streaming multiprocessor), so each particle's stencil rows
-        are shared by several threads there: one per row (3^(d-1)) below 2^20 particles.
+        A small scene on a GPU has few particles to hide memory latency with (25,000 fluid
+        particles are ~6 warps per streaming multiprocessor); :meth:`set_particle_lanes` shares
+        each particle's stencil rows among several threads (one per row: 3^(d-1)). It is tested
+        against one lane on the CPU; its GPU speed is still to be measured before it becomes a
+        default there (benchmarks/gpu_step.py prints the lanes it ran with).
         """
-        m = self.model
-        if not m.device.is_cuda or self.grid != "dense" or self.search != "particle-loop":
-            return 1
-        return 3 ** (m.dimension - 1) if m.particle_count < 2**20 else 1
+        return 1
 
     def set_particle_lanes(self, lanes: int) -> None:
         """Use ``lanes`` threads per particle in the dense particle loop (their partial sums are
