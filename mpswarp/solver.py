@@ -90,6 +90,8 @@ class Solver:
         self.sorted_index = wp.zeros(2 * n, dtype=wp.int32, device=dev)
         self.bin_start = wp.zeros(model.bin_count + 1, dtype=wp.int32, device=dev)
         self.status = wp.array(_STATUS_INIT, dtype=wp.int32, device=dev)
+        self._programs = {}  # CPU: recorded steps by (state_in, state_out, dt)
+        self._recording = None
         self.workers = 1 if dev.is_cuda else max(1, int(workers or cpu_workers()))
         self._pool = ThreadPoolExecutor(self.workers) if self.workers > 1 else None
         # Warp's CPU atomics are plain read-modify-writes: each worker raises its flags in its own
@@ -152,10 +154,55 @@ class Solver:
         g.partial_v = wp.zeros(size, dtype=wp.vec3, device=dev)
         g.partial_i = wp.zeros(size, dtype=wp.int32, device=dev)
         g.particle_lanes = lanes
+        self.invalidate()
 
     # -- the step ------------------------------------------------------------------------
     def step(self, state_in: State, state_out: State, dt: float) -> None:
-        """Advance state_in by dt into state_out (METHOD.md, "One time step")."""
+        """Advance state_in by dt into state_out (METHOD.md, "One time step").
+
+        On the CPU device the first step for a given (state_in, state_out, dt) also records its
+        launches, packed, and later steps replay them: the CPU's counterpart of the CUDA graph,
+        which saves Warp's per-launch argument packing (~25 us a launch). Anything that changes
+        the recipe (:meth:`set_particle_lanes`, :meth:`invalidate`) drops the recordings.
+        """
+        if self.model.device.is_cuda:
+            self._step(state_in, state_out, dt)
+            return
+        key = (id(state_in), id(state_out), dt)
+        program = self._programs.get(key)
+        if program is not None:
+            for call in program:
+                call()
+            return
+        self._recording = []
+        try:
+            self._step(state_in, state_out, dt)
+            if len(self._programs) >= 2:  # a simulation alternates between two states
+                self._programs.clear()
+            self._programs[key] = self._recording
+        finally:
+            self._recording = None
+
+    def invalidate(self) -> None:
+        """Forget the recorded CPU steps (after changing the solver's settings)."""
+        self._programs = {}
+
+    def _call(self, fn) -> None:
+        """Run fn now and, while a step is being recorded, again at every replay."""
+        fn()
+        if self._recording is not None:
+            self._recording.append(fn)
+
+    def _launch(self, kernel, dim: int, inputs: list, outputs: list = (), block_dim: int = 256) -> None:
+        m = self.model
+        if m.device.is_cuda:
+            wp.launch(kernel, dim=dim, device=m.device, inputs=inputs, outputs=list(outputs), block_dim=block_dim)
+        else:
+            cmd = wp.launch(kernel, dim=dim, device=m.device, inputs=inputs, outputs=list(outputs),
+                            record_cmd=True)
+            self._call(cmd.launch)
+
+    def _step(self, state_in: State, state_out: State, dt: float) -> None:
         m = self.model
         x_corr, u_corr = (self.x_corr, self.u_corr) if self.collision else (state_out.particle_x, state_out.particle_u)
         # Cubes of side re + 0.2 l0, built once per step; with the dense grid the particles are
@@ -164,15 +211,14 @@ class Solver:
         kind, ids = state_out.particle_kind, state_out.particle_id
         if self.reorder:
             x, u = self.x_sorted, self.u_sorted
-            wp.launch(grid_kernels.permute_to_cells, dim=m.particle_count, device=m.device,
+            self._launch(grid_kernels.permute_to_cells, m.particle_count,
                       inputs=[self.sorted_index, state_in.particle_x, state_in.particle_u,
                               state_in.particle_kind, state_in.particle_id],
                       outputs=[x, u, kind, ids, self.x_star, x_corr, state_out.particle_x,
                                self.u_star, u_corr, state_out.particle_u])
         else:
             x, u = state_in.particle_x, state_in.particle_u
-            wp.copy(kind, state_in.particle_kind)
-            wp.copy(ids, state_in.particle_id)
+            self._call(lambda: (wp.copy(kind, state_in.particle_kind), wp.copy(ids, state_in.particle_id)))
 
         predict = PredictData()
         predict.u, predict.ids, predict.x_star, predict.u_star = u, ids, self.x_star, self.u_star
@@ -180,8 +226,8 @@ class Solver:
         if self.viscous:
             self.gather("viscosity", x, predict, kind, self.reorder)  # eqs. 7 and 6
         else:
-            wp.launch(integrate.predict, dim=m.particle_count, device=m.device,  # eq. 6, nu = 0
-                      inputs=[x, kind, m.constants, predict])
+            self._launch(integrate.predict, m.particle_count,  # eq. 6, nu = 0
+                         inputs=[x, kind, m.constants, predict])
         density = DensityData()
         density.n, density.p = state_out.particle_n, state_out.particle_p
         self.gather("density", self.x_star, density, kind, self.reorder)  # eqs. 9 and 8
@@ -200,7 +246,7 @@ class Solver:
             col.x_out, col.u_out, col.dt = state_out.particle_x, state_out.particle_u, dt
             self.gather("collision", x_corr, col, kind, self.reorder)  # METHOD.md step 6
         for status in self.worker_status:
-            wp.launch(grid_kernels.advance_step_counter, dim=1, inputs=[status], device=m.device)
+            self._launch(grid_kernels.advance_step_counter, 1, inputs=[status])
 
     def build_grid(self, x: wp.array, kind: wp.array | None = None, ids: wp.array | None = None) -> None:
         """Check and bin the particles, then build the neighbour structure on the device.
@@ -212,21 +258,21 @@ class Solver:
         n = m.particle_count
         kind = m.particle_kind if kind is None else kind
         ids = self.identity if ids is None else ids
-        wp.launch(grid_kernels.bin_particles, dim=n, device=m.device,
-                  inputs=[x, m.constants, self.neighbor_grid, m.bin_count, ids],
+        self._launch(grid_kernels.bin_particles, n,
+                     inputs=[x, m.constants, self.neighbor_grid, m.bin_count, ids],
                   outputs=[kind, self.cell_key, self.sorted_index, self.status])
         if self.search == "all-pairs":
             return
         if self.grid == "dense":
-            wp.utils.radix_sort_pairs(self.cell_key, self.sorted_index, n)
+            self._call(lambda: wp.utils.radix_sort_pairs(self.cell_key, self.sorted_index, n))
             if m.device.is_cuda:  # one thread per cell, a binary search each
-                wp.launch(grid_kernels.bin_bounds, dim=m.cell_count, device=m.device,
-                          inputs=[self.cell_key, n, m.x_bins, m.cell_count], outputs=[self.bin_start])
+                self._launch(grid_kernels.bin_bounds, m.cell_count,
+                             inputs=[self.cell_key, n, m.x_bins, m.cell_count], outputs=[self.bin_start])
             else:  # one walk over the sorted keys
-                wp.launch(grid_kernels.bin_bounds_serial, dim=1, device=m.device,
-                          inputs=[self.cell_key, n, m.bin_count], outputs=[self.bin_start])
+                self._launch(grid_kernels.bin_bounds_serial, 1,
+                             inputs=[self.cell_key, n, m.bin_count], outputs=[self.bin_start])
         else:
-            self.hash_grid.build(x, m.cell_size)
+            self._call(lambda: self.hash_grid.build(x, m.cell_size))
 
     def gather(self, name: str, x: wp.array, data, kind: wp.array | None = None, cell_order: bool = False) -> None:
         """Launch neighbour pass ``name`` over positions x (a grid for x must have been built).
@@ -252,7 +298,7 @@ class Solver:
         data = inputs[-1]
         workers = self.workers
         if workers == 1 or dim < 2 * workers:
-            wp.launch(kernel, dim=dim, device=m.device, inputs=[*inputs, 0, 1], block_dim=self.block_dim)
+            self._launch(kernel, dim, inputs=[*inputs, 0, 1], block_dim=self.block_dim)
             return
         # CPU: each launch packed here, run on a worker thread: contiguous ranges of particles,
         # or every workers-th cube (cubes hold their particles unevenly).
@@ -270,8 +316,13 @@ class Solver:
                                       inputs=[*inputs, first, stride], record_cmd=True))
         if flags is not None:
             data.status = flags
-        for job in [self._pool.submit(cmd.launch) for cmd in launches]:
-            job.result()
+        pool = self._pool
+
+        def run_all():
+            for job in [pool.submit(cmd.launch) for cmd in launches]:
+                job.result()
+
+        self._call(run_all)
 
     # -- diagnostics ---------------------------------------------------------------------
     def count_neighbors(self, x: wp.array) -> np.ndarray:
