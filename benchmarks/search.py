@@ -156,12 +156,12 @@ def write(rows, tag, plot=True):
         return
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
     for ax, scene in zip(axes, ("dam_break_2d", "dam_break_3d")):
-        for search, grid in VARIANTS:
+        for colour, (search, grid) in enumerate(VARIANTS):
             g = "-" if search == "all-pairs" else grid
             pts = sorted((r["particles"], r["ms_per_step"]) for r in rows
                          if r["scene"] == scene and r["search"] == search and r["grid"] == g)
             if pts:
-                ax.plot(*zip(*pts), "o-", label=f"{search} / {g}" if g != "-" else search)
+                ax.plot(*zip(*pts), "o-", color=f"C{colour}", label=f"{search} / {g}" if g != "-" else search)
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xlabel("particles")
