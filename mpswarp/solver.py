@@ -169,9 +169,9 @@ class Solver:
             self._step(state_in, state_out, dt)
             return
         key = (id(state_in), id(state_out), dt)
-        program = self._programs.get(key)
-        if program is not None:
-            for call in program:
+        entry = self._programs.get(key)
+        if entry is not None:
+            for call in entry[2]:
                 call()
             return
         self._recording = []
@@ -179,7 +179,8 @@ class Solver:
             self._step(state_in, state_out, dt)
             if len(self._programs) >= 2:  # a simulation alternates between two states
                 self._programs.clear()
-            self._programs[key] = self._recording
+            # The entry holds the states themselves, so their ids cannot be reused while it lives.
+            self._programs[key] = (state_in, state_out, self._recording)
         finally:
             self._recording = None
 

@@ -1,4 +1,5 @@
-"""The dense grid's clipped stencil, its bounds kernels and the CPU device's worker threads.
+"""The dense grid's clipped stencil, its bounds kernels, lanes per particle, and the CPU device's
+worker threads and recorded steps.
 
 The references here cannot share the code under test's shortcuts: the whole 3^d cubes (every
 candidate the seed's search reads), a per-bin count from numpy, and one thread doing all the work.
@@ -111,3 +112,21 @@ def test_lanes_per_particle_sum_the_same_neighbours(lanes, device):
     one.step(40)
     many.step(40)
     assert np.abs(one.particle_positions() - many.particle_positions()).max() < 1e-4 * scene.l0
+
+
+def test_recorded_cpu_step_replays_the_same_step():
+    """The CPU device records a step's launches once per state pair and replays them: the run
+    is bit for bit the one that launches every kernel afresh each step, and a recording made
+    before a change of the solver's settings is dropped, not replayed."""
+    scene = small_scene(particle_spacing=0.146 / 16)
+    replayed = mpswarp.Simulation(scene, device="cpu")
+    replayed.step(30)
+    fresh = mpswarp.Simulation(scene, device="cpu")
+    for _ in range(30):
+        fresh.solver.invalidate()
+        fresh.step(1, check=False)
+    fresh.check()
+    assert np.array_equal(replayed.particle_positions(), fresh.particle_positions())
+    assert len(replayed.solver._programs) == 2
+    replayed.solver.set_particle_lanes(2)
+    assert not replayed.solver._programs
