@@ -92,10 +92,12 @@ def main():
               "|---:|---:|---:|---:|---:|---:|---:|"]
     for l0 in (0.01, 0.005):
         sim = mpswarp.Simulation(dataclasses.replace(base_scene, particle_spacing=l0), device=dev)
-        t = seconds_per_step(sim, 100, 5)
-        lanes = sim.solver.neighbor_grid.particle_lanes
-        lines.append(f"| {l0} | {sim.particle_count:,} | {sim.fluid_count:,} | {lanes} | {sim.dt:.3g} | {t * 1e3:.3f} | "
-                     f"{sim.dt / t:.2f} |")
+        # the default (one thread per particle), then one thread per row of cells for each particle
+        for lanes in (sim.solver.neighbor_grid.particle_lanes, 3 ** (sim.model.dimension - 1)):
+            sim.set_particle_lanes(lanes)
+            t = seconds_per_step(sim, 100, 5)
+            lines.append(f"| {l0} | {sim.particle_count:,} | {sim.fluid_count:,} | {lanes} | {sim.dt:.3g} | "
+                         f"{t * 1e3:.3f} | {sim.dt / t:.2f} |")
         del sim
     text = "\n".join(lines) + "\n"
     print(text)

@@ -10,8 +10,8 @@ neighbour sources and one of two loop orders:
   ranges; the slabs let each range be clipped to the part of the row within reach of i (the
   seed's cubes, minus the particles of a neighbouring cube that provably lie beyond reach):
   for a row at distance d_yz from i across y and z, only x within sqrt(reach^2 - d_yz^2) of i's,
-  and no row at all where d_yz >= reach. In 3D this reads about 190 candidates per particle
-  instead of the whole stencil's 330 (27 cubes of (2.3 l0)^3), for 39 neighbours within re;
+  and no row at all where d_yz >= reach. On dam_break_3d's starting lattice a fluid particle
+  reads 170 candidates instead of the 27 whole cubes' 315, for 31 neighbours within re;
 - ``hash``: Warp's ``wp.HashGrid`` with the same cell side.
 
 Loop orders: ``particle-loop`` (the textbook's: one thread per particle, which finds its cube and

@@ -112,6 +112,12 @@ class Simulation:
         return self.model.particle_count
 
     # -- stepping ------------------------------------------------------------------------
+    def set_particle_lanes(self, lanes: int) -> None:
+        """Threads per particle in the dense particle loop (see :meth:`Solver.set_particle_lanes`);
+        the captured step, if any, is captured again at the next step."""
+        self.solver.set_particle_lanes(lanes)
+        self._graphs = None
+
     def _step_once(self) -> None:
         if self.use_graph:
             if self._graphs is None and self.step_count > 0:

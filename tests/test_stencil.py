@@ -128,5 +128,7 @@ def test_recorded_cpu_step_replays_the_same_step():
     fresh.check()
     assert np.array_equal(replayed.particle_positions(), fresh.particle_positions())
     assert len(replayed.solver._programs) == 2
-    replayed.solver.set_particle_lanes(2)
+    replayed.set_particle_lanes(2)
     assert not replayed.solver._programs
+    replayed.step(1)
+    assert replayed.solver.neighbor_grid.particle_lanes == 2 and len(replayed.solver._programs) == 1
