@@ -428,20 +428,22 @@ def _mark(r):
     return "*" if r.get("pareto") else ""
 
 
-def _dam_line(r) -> str:
+def _line(r, cells) -> str:
+    """A table row: the run's columns, then ``cells(r)`` (its five figures) where it ran."""
     head = f"| {r['family']} | {r['label']} | {r['resolution']} | {r['particles']:,} | {r['dt']:.2e} |"
     if r.get("status") != "ok":
         return head + f" - | - | - | - | - | {r['status'][:80]} |"
-    return (head + f" {r['wall_per_sim_s']:.3g} | {r['cost_ratio']:.2f} | {r['rms']:.3f} | {r['max_error']:.3f} | "
-            f"{r['mean_lead']:+.1%} | {_mark(r)} |")
+    return f"{head} {cells(r)} | {_mark(r)} |"
+
+
+def _dam_line(r) -> str:
+    return _line(r, lambda r: f"{r['wall_per_sim_s']:.3g} | {r['cost_ratio']:.2f} | {r['rms']:.3f} | "
+                              f"{r['max_error']:.3f} | {r['mean_lead']:+.1%}")
 
 
 def _tank_line(r) -> str:
-    head = f"| {r['family']} | {r['label']} | {r['resolution']} | {r['particles']:,} | {r['dt']:.2e} |"
-    if r.get("status") != "ok":
-        return head + f" - | - | - | - | - | {r['status'][:80]} |"
-    return (head + f" {r['wall_per_sim_s']:.3g} | {r['bottom_error']:+.2%} | {r['floor_band_error']:+.2%} | "
-            f"{r['pressure_noise']:.2%} | {r['speed_rms']:.4f} | {_mark(r)} |")
+    return _line(r, lambda r: f"{r['wall_per_sim_s']:.3g} | {r['bottom_error']:+.2%} | "
+                              f"{r['floor_band_error']:+.2%} | {r['pressure_noise']:.2%} | {r['speed_rms']:.4f}")
 
 
 _NO_PLOT: list = []  # holds an entry once the missing matplotlib has been reported

@@ -126,23 +126,19 @@ class Solver:
         self.neighbor_grid = g
         # Threads per block of the neighbour passes on CUDA (benchmarks/gpu_step.py compares).
         self.block_dim = 256
-        g.particle_lanes = 1
-        self.set_particle_lanes(self.default_particle_lanes())
-
-    def default_particle_lanes(self) -> int:
-        """Threads per particle in the dense particle loop: 1 (one thread finishes its particle).
-
-        A small scene on a GPU has few particles to hide memory latency with (25,000 fluid
-        particles are ~6 warps per streaming multiprocessor); :meth:`set_particle_lanes` shares
-        each particle's stencil rows among several threads (one per row: 3^(d-1)). It is tested
-        against one lane on the CPU; its GPU speed is still to be measured before it becomes a
-        default there (benchmarks/gpu_step.py prints the lanes it ran with).
-        """
-        return 1
+        self.set_particle_lanes(1)
 
     def set_particle_lanes(self, lanes: int) -> None:
-        """Use ``lanes`` threads per particle in the dense particle loop (their partial sums are
-        combined in lane order, so the results do not depend on thread timing)."""
+        """Use ``lanes`` threads per particle in the dense particle loop (default 1: one thread
+        finishes its particle).
+
+        Several lanes share each particle's stencil rows (one per row: 3^(d-1)) and their partial
+        sums are combined in lane order, so the results do not depend on thread timing. Meant for
+        small scenes on a GPU, which have few particles to hide memory latency with (25,000 fluid
+        particles are ~6 warps per streaming multiprocessor); tested against one lane on the CPU,
+        its GPU speed still to be measured before it becomes a default there
+        (benchmarks/gpu_step.py times it).
+        """
         lanes = int(lanes)
         if lanes < 1:
             raise ValueError(f"particle lanes must be >= 1, got {lanes}")
