@@ -1,8 +1,10 @@
 """The production step on CUDA against a straightforward baseline, with a per-kernel breakdown.
 
 - production: the scene's dense cell grid, particle loop, particles in cell order with the
-  stencil clipped to reach by x-slabs, whole step (grid build included) captured in a CUDA graph
-  and replayed, flags read once per frame; also with whole cubes (x_bins = 1, the seed's stencil);
+  stencil clipped to reach by x-slabs, neighbour lists built once per step (fused with the
+  viscosity pass), whole step (grid build included) captured in a CUDA graph and replayed,
+  flags read once per frame; also without the lists (every pass reads the grid) and with whole
+  cubes (x_bins = 1, the seed's stencil, no lists);
 - baseline: wp.HashGrid queries in original particle order, one thread per particle, kernels
   launched one by one (no graph).
 
@@ -59,8 +61,13 @@ def main():
     fps_prod = prod.fluid_count / t_prod
     x_prod = prod.fluid_positions()
     del prod
+    # Every pass reading the grid's clipped stencil (no neighbour lists).
+    grid_only = mpswarp.Simulation(scene, device=dev, neighbor_list=False)
+    t_grid = seconds_per_step(grid_only, args.steps, 5)
+    x_grid = grid_only.fluid_positions()
+    del grid_only
     # The same step reading every particle of the 3^3 cubes (the seed's stencil, no x-slabs).
-    cubes = mpswarp.Simulation(scene, device=dev, x_bins=1)
+    cubes = mpswarp.Simulation(scene, device=dev, x_bins=1, neighbor_list=False)
     t_cubes = seconds_per_step(cubes, args.steps, 5)
     del cubes
     base = mpswarp.Simulation(scene, device=dev, grid="hash", use_graph=False)
@@ -71,10 +78,12 @@ def main():
     del base
     lines += [f"dam_break_3d, l0 = {args.l0} m: {n_all:,} particles, {n_fluid:,} fluid", "",
               "| variant | ms/step | fluid particle-steps/s | ratio |", "|---|---:|---:|---:|",
-              f"| production (dense, clipped stencil, graph) | {t_prod * 1e3:.3f} | {fps_prod:.3g} | {t_base / t_prod:.2f} |",
-              f"| production with whole cubes (x_bins = 1) | {t_cubes * 1e3:.3f} | {n_fluid / t_cubes:.3g} | {t_base / t_cubes:.2f} |",
+              f"| production (dense, clipped stencil, neighbour lists, graph) | {t_prod * 1e3:.3f} | {fps_prod:.3g} | {t_base / t_prod:.2f} |",
+              f"| production without lists (every pass reads the grid) | {t_grid * 1e3:.3f} | {n_fluid / t_grid:.3g} | {t_base / t_grid:.2f} |",
+              f"| production with whole cubes (x_bins = 1, no lists) | {t_cubes * 1e3:.3f} | {n_fluid / t_cubes:.3g} | {t_base / t_cubes:.2f} |",
               f"| baseline (hash, no graph) | {t_base * 1e3:.3f} | {fps_base:.3g} | 1.00 |", "",
-              f"Trajectories after the same steps agree to {abs(x_prod - x_base).max():.2e} m.", ""]
+              f"Trajectories after the same steps agree to {abs(x_prod - x_base).max():.2e} m (production and "
+              f"baseline) and {abs(x_prod - x_grid).max():.2e} m (with and without lists: 0 is bit for bit).", ""]
 
     for l0 in (args.l0, 0.01):
         sim = mpswarp.Simulation(dataclasses.replace(base_scene, particle_spacing=l0), device=dev)
@@ -88,16 +97,19 @@ def main():
         del sim
 
     lines += ["Real-time factor (simulated s per wall s), production step, column 0.25 x 0.2 x 0.5 m:", "",
-              "| l0 [m] | particles | fluid | lanes per particle | dt [s] | ms/step | real-time factor |",
-              "|---:|---:|---:|---:|---:|---:|---:|"]
+              "| l0 [m] | particles | fluid | neighbour lists | lanes per particle | dt [s] | ms/step | real-time factor |",
+              "|---:|---:|---:|---|---:|---:|---:|---:|"]
     for l0 in (0.01, 0.005):
         sim = mpswarp.Simulation(dataclasses.replace(base_scene, particle_spacing=l0), device=dev)
-        # the default (one thread per particle), then one thread per row of cells for each particle
-        for lanes in (sim.solver.neighbor_grid.particle_lanes, 3 ** (sim.model.dimension - 1)):
+        # the default (lists, one thread per particle); then the grid in every pass with one
+        # thread per particle and with one thread per row of cells for each particle
+        for lists, lanes in ((True, 1), (False, 1), (False, 3 ** (sim.model.dimension - 1))):
+            sim.set_particle_lanes(1)
+            sim.set_neighbor_list(lists)
             sim.set_particle_lanes(lanes)
             t = seconds_per_step(sim, 100, 5)
-            lines.append(f"| {l0} | {sim.particle_count:,} | {sim.fluid_count:,} | {lanes} | {sim.dt:.3g} | "
-                         f"{t * 1e3:.3f} | {sim.dt / t:.2f} |")
+            lines.append(f"| {l0} | {sim.particle_count:,} | {sim.fluid_count:,} | {'yes' if lists else 'no'} | "
+                         f"{lanes} | {sim.dt:.3g} | {t * 1e3:.3f} | {sim.dt / t:.2f} |")
         del sim
     text = "\n".join(lines) + "\n"
     print(text)

@@ -31,6 +31,9 @@ import warp as wp
 
 from . import passes
 from .common import (
+    FLUID,
+    STATUS_STEP,
+    WALL,
     MASK_FLUID,
     MASK_FLUID_WALL,
     MASK_PRESENT,
@@ -63,6 +66,19 @@ class NeighborGrid:
     partial_f: wp.array[float]  # partial sums of the lanes, particle_lanes per particle
     partial_v: wp.array[wp.vec3]
     partial_i: wp.array[wp.int32]
+    # The step's neighbour lists (dense grid, particle loop, cell order): every j within
+    # list_reach of i at the build positions, in slot order; entry k of slot i at
+    # list_index[i * list_stride_i + k * list_stride_k] (slot-major on a GPU: coalesced).
+    list_index: wp.array[wp.int32]
+    list_count: wp.array[wp.int32]  # true count: above list_capacity the passes read the grid
+    list_capacity: int
+    list_stride_i: int
+    list_stride_k: int
+    list_reach: float  # re + 2 x margin [m]: both ends of a pair may drift by the margin
+    # Walls within list_reach of a fluid particle, stamped with the step number when the lists
+    # are built; the density pass skips the others (no fluid can read their pressure).
+    near_fluid: wp.array[wp.int32]
+    step_counter: wp.array[wp.int32]  # the status array: its STATUS_STEP slot is the stamp
 
 
 class PassSpec:
@@ -136,6 +152,40 @@ def _make_visit(spec):
     return visit
 
 
+@wp.func
+def stencil_rows(g: NeighborGrid, q: wp.vec3, rc: float) -> wp.vec4i:
+    """The rows of cells (y0, y1, z0, z1, inclusive) within rc of q, both in cell units."""
+    return wp.vec4i(
+        wp.max(int(wp.floor(q[1] - rc)), 0), wp.min(int(wp.floor(q[1] + rc)), g.dims[1] - 1),
+        wp.max(int(wp.floor(q[2] - rc)), 0), wp.min(int(wp.floor(q[2] + rc)), g.dims[2] - 1),
+    )
+
+
+@wp.func
+def row_slots(g: NeighborGrid, q: wp.vec3, rc: float, ky: int, kz: int) -> wp.vec2i:
+    """The sorted slots [start, end) of row (ky, kz) that lie within rc of q (cell units).
+
+    Clipped: only the x-slabs within sqrt(rc^2 - d_yz^2) of q, none where d_yz >= rc; unclipped
+    (``g.clip == 0``): the whole cells within rc along x.
+    """
+    dz = wp.max(wp.max(float(kz) - q[2], q[2] - float(kz + 1)), 0.0)
+    dy = wp.max(wp.max(float(ky) - q[1], q[1] - float(ky + 1)), 0.0)
+    h2 = rc * rc - dy * dy - dz * dz
+    if g.clip == 0:
+        h2 = rc * rc
+    if h2 <= 0.0:
+        return wp.vec2i(0, 0)
+    h = wp.sqrt(h2)
+    fb = float(g.x_bins)
+    bins_x = g.dims[0] * g.x_bins
+    b0 = wp.max(int(wp.floor((q[0] - h) * fb)), 0)
+    b1 = wp.min(int(wp.floor((q[0] + h) * fb)), bins_x - 1)
+    if b0 > b1:
+        return wp.vec2i(0, 0)
+    row = (kz * g.dims[1] + ky) * bins_x
+    return wp.vec2i(g.bin_start[row + b0], g.bin_start[row + b1 + 1])
+
+
 def _make_reach(short_range):
     """How far from i the pass looks for neighbours' build positions [m]."""
 
@@ -169,35 +219,18 @@ def _make_process(spec, grid):
             # reach re + 0.2 l0 is one cell side: 3 cells per axis, fewer once clipped.
             q = (xi - g.origin) * g.inv_cell
             rc = pass_reach(g, c) * g.inv_cell
-            rc2 = rc * rc
-            y0 = wp.max(int(wp.floor(q[1] - rc)), 0)
-            y1 = wp.min(int(wp.floor(q[1] + rc)), g.dims[1] - 1)
-            z0 = wp.max(int(wp.floor(q[2] - rc)), 0)
-            z1 = wp.min(int(wp.floor(q[2] + rc)), g.dims[2] - 1)
-            bins_x = g.dims[0] * g.x_bins
-            fb = float(g.x_bins)
+            rows = stencil_rows(g, q, rc)
             r = int(0)  # rows in turn: lane l of a particle's lanes reads rows l, l + lanes, ...
-            for kz in range(z0, z1 + 1):
-                dz = wp.max(wp.max(float(kz) - q[2], q[2] - float(kz + 1)), 0.0)
-                for ky in range(y0, y1 + 1):
-                    dy = wp.max(wp.max(float(ky) - q[1], q[1] - float(ky + 1)), 0.0)
-                    h2 = rc2 - dy * dy - dz * dz
-                    if g.clip == 0:
-                        h2 = rc2
-                    if r % lanes != lane:
-                        h2 = 0.0
+            for kz in range(rows[2], rows[3] + 1):
+                for ky in range(rows[0], rows[1] + 1):
+                    if r % lanes == lane:
+                        span = row_slots(g, q, rc, ky, kz)
+                        for k in range(span[0], span[1]):
+                            j = k
+                            if g.in_cell_order == 0:
+                                j = g.sorted_index[k]
+                            acc = visit(c, d, x, kind, i, xi, j, acc)
                     r += 1
-                    if h2 > 0.0:
-                        h = wp.sqrt(h2)
-                        b0 = wp.max(int(wp.floor((q[0] - h) * fb)), 0)
-                        b1 = wp.min(int(wp.floor((q[0] + h) * fb)), bins_x - 1)
-                        if b0 <= b1:
-                            row = (kz * g.dims[1] + ky) * bins_x
-                            for k in range(g.bin_start[row + b0], g.bin_start[row + b1 + 1]):
-                                j = k
-                                if g.in_cell_order == 0:
-                                    j = g.sorted_index[k]
-                                acc = visit(c, d, x, kind, i, xi, j, acc)
             return acc
 
     elif grid == "hash":
@@ -352,6 +385,101 @@ def _make_kernel(spec, grid, search, module):
     return kernel
 
 
+def _make_list_kernel(spec, module):
+    """Pass ``spec`` over the step's neighbour lists (dense grid, particle loop, cell order).
+
+    The list holds i's candidates in slot order, the order the grid's rows give them, and visit
+    filters them exactly as the grid loop does: the sums are the grid loop's, bit for bit. A
+    particle whose list overflowed its capacity reads the grid instead.
+    """
+    process = _make_process(spec, "dense")
+    visit = _make_visit(spec)
+    init = spec.init
+    finish = spec.finish
+    targets = spec.targets
+    data_type = spec.data_type
+
+    @wp.kernel(module=module, name=f"{spec.name}_list")
+    def kernel(
+        g: NeighborGrid, x: wp.array[wp.vec3], kind: wp.array[wp.int32], c: Constants,
+        d: data_type, first: int, stride: int,
+    ):
+        i = first + wp.tid() * stride
+        ki = kind[i]
+        if in_mask(ki, targets):
+            count = g.list_count[i]
+            if ki != FLUID and g.near_fluid[i] != g.step_counter[STATUS_STEP]:
+                # A wall that no fluid particle can reach this step, so whose pressure nothing
+                # reads: its sum is left out (density: n = 0, P = 0).
+                finish(c, d, i, x[i], init(c, d, i))
+            elif count > g.list_capacity:
+                finish(c, d, i, x[i], process(g, x, kind, c, d, i, 0, 1))
+            else:
+                xi = x[i]
+                acc = init(c, d, i)
+                base = i * g.list_stride_i
+                for k in range(count):
+                    acc = visit(c, d, x, kind, i, xi, g.list_index[base + k * g.list_stride_k], acc)
+                finish(c, d, i, xi, acc)
+
+    return kernel
+
+
+def _make_build_list(module):
+    """Kernel that builds the step's neighbour lists, fused with the viscosity pass.
+
+    Every fluid particle lists the j within list_reach of it at the build positions x, and sums
+    viscosity over the same candidates in the same order as the viscosity pass (``viscous``),
+    so that the step reads the grid's wide stencil once for the density and gradient passes.
+    """
+    spec = next(s for s in PASSES if s.name == "viscosity")
+    pair, finish, sources = spec.pair, spec.finish, spec.sources
+
+    @wp.kernel(module=module, name="build_list")
+    def kernel(
+        g: NeighborGrid, x: wp.array[wp.vec3], kind: wp.array[wp.int32], c: Constants,
+        viscous: int, d: passes.PredictData, first: int, stride: int,
+    ):
+        i = first + wp.tid() * stride
+        if kind[i] != FLUID:
+            # Walls only need density, and read the grid for it once (cheaper than a list they
+            # would build and read once); a count above capacity sends them there.
+            g.list_count[i] = g.list_capacity + 1
+        else:
+            fuse = viscous != 0
+            xi = x[i]
+            acc = wp.vec3(0.0)
+            reach2 = g.list_reach * g.list_reach
+            stamp = g.step_counter[STATUS_STEP]
+            q = (xi - g.origin) * g.inv_cell
+            rc = g.list_reach * g.inv_cell
+            rows = stencil_rows(g, q, rc)
+            base = i * g.list_stride_i
+            count = int(0)
+            for kz in range(rows[2], rows[3] + 1):
+                for ky in range(rows[0], rows[1] + 1):
+                    span = row_slots(g, q, rc, ky, kz)
+                    for j in range(span[0], span[1]):
+                        if j != i:
+                            xij = x[j] - xi
+                            r2 = wp.dot(xij, xij)
+                            if r2 < reach2:
+                                if count < g.list_capacity:
+                                    g.list_index[base + count * g.list_stride_k] = j
+                                count += 1
+                                kj = kind[j]
+                                if kj == WALL:
+                                    g.near_fluid[j] = stamp
+                                # The viscosity pass's own test (visit), on the same xij and r2.
+                                if fuse and r2 < c.re2 and r2 > c.coincident2 and in_mask(kj, sources):
+                                    acc = pair(c, d, i, j, xij, r2, acc)
+            g.list_count[i] = count
+            if fuse:
+                finish(c, d, i, xi, acc)
+
+    return kernel
+
+
 _CACHE = {}
 
 
@@ -365,5 +493,10 @@ def neighbor_kernels(grid: str, search: str) -> dict:
         if search == "particle-loop":
             for spec in PASSES:
                 kernels[spec.name + ":combine"] = _make_combine(spec, grid, module)
+        if grid == "dense" and search == "particle-loop":
+            for spec in PASSES:
+                if spec.name in ("density", "pmin", "gradient"):
+                    kernels[spec.name + ":list"] = _make_list_kernel(spec, module)
+            kernels["build_list"] = _make_build_list(module)
         _CACHE[key] = kernels
     return _CACHE[key]

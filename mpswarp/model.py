@@ -16,10 +16,20 @@ from .scene import VELOCITY_COURANT_LIMIT, Scene
 
 # Device bytes per particle: two states (x, u, n, p, kind, id), the step's scratch (x*, u*,
 # corrected x, u, cell-ordered x, u; P_min, neighbour count), the model's kinds and the identity
-# order, the sort's double-length keys and values, and the hash grid's arrays.
+# order, the sort's double-length keys and values, and the hash grid's arrays; the neighbour
+# lists add 4 bytes per entry and a count.
 BYTES_PER_PARTICLE = 2 * (12 + 12 + 4 + 4 + 4 + 4) + (6 * 12 + 4 + 4) + 4 + 4 + 16 + 16
 BYTES_PER_CELL = 4  # per slab of a cell
 X_BINS = 4  # slabs per cell: 0.575 l0 wide for re = 2.1 l0
+
+
+def lattice_sites_within(dimension: int, radius: float) -> int:
+    """Sites of the unit square/cubic lattice at distance 0 < r < radius from a site."""
+    k = int(math.ceil(radius))
+    axis = np.arange(-k, k + 1)
+    grid = np.stack(np.meshgrid(*[axis] * dimension), axis=-1).reshape(-1, dimension)
+    r2 = (grid * grid).sum(axis=1)
+    return int(np.count_nonzero((r2 > 0) & (r2 < radius * radius)))
 
 
 def _free_memory(device: wp.context.Device) -> int:
@@ -38,7 +48,8 @@ class State:
         particle_x: Positions [m], vec3 (z = 0 in 2D).
         particle_u: Velocities [m/s].
         particle_n: Number density n* of the last step [1].
-        particle_p: Pressure of the last step [Pa].
+        particle_p: Pressure of the last step [Pa]. With neighbour lists (the default), walls
+            that no fluid particle could reach in the last step are not summed: n = 0, P = 0.
         particle_kind: Kind of each slot (0 fluid, 1 wall, 2 dummy, 3 retired).
         particle_id: The scene's index of the particle in each slot. The dense grid keeps the
             particles in cell order, so slots and ids differ after the first step.
@@ -122,6 +133,11 @@ class Model:
         if self.x_bins < 1:
             raise ValueError(f"x_bins must be >= 1, got {self.x_bins}")
         self.bin_count = self.cell_count * self.x_bins
+        # Neighbour lists (Solver.set_neighbor_list): every j within re + 0.4 l0 (both ends of a
+        # pair may drift by the margin), room for 1.6x the lattice's count, in whole 8s.
+        self.list_reach = self.re + 2.0 * VELOCITY_COURANT_LIMIT * l0
+        sites = lattice_sites_within(d, self.list_reach / l0)
+        self.list_capacity = 8 * math.ceil(1.6 * sites / 8)
 
         if particles is None:
             counts = count_particles(scene)
@@ -149,7 +165,7 @@ class Model:
         if self.bin_count >= 2**31 - 1:
             raise SceneError("particle_spacing",
                              f"{self.cell_count:,} grid cells x {self.x_bins} slabs exceed the int32 key range")
-        need = total * BYTES_PER_PARTICLE + (self.bin_count + 1) * BYTES_PER_CELL
+        need = total * (BYTES_PER_PARTICLE + 4 * (self.list_capacity + 1)) + (self.bin_count + 1) * BYTES_PER_CELL
         have = _free_memory(self.device)
         if need > have:
             raise SceneError("particle_spacing",

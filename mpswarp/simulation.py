@@ -68,6 +68,8 @@ class Simulation:
             3^d cubes, the seed's stencil, as the search benchmark compares).
         workers: CPU device only: threads that share each neighbour pass (default: the cores
             this process may use; results do not depend on it).
+        neighbor_list: Build neighbour lists once per step for the dense particle loop (default
+            True; results do not depend on it: see :meth:`Solver.set_neighbor_list`).
 
     Example:
         >>> sim = Simulation("dam_break_2d", device="cpu")
@@ -78,10 +80,11 @@ class Simulation:
     def __init__(self, scene: Scene | str | Path | None = None, device: str | None = None,
                  grid: str | None = None, search: str | None = None, use_graph: bool | None = None,
                  particles: Particles | None = None, x_bins: int | None = None,
-                 workers: int | None = None):
+                 workers: int | None = None, neighbor_list: bool | None = None):
         self.scene = resolve_scene(scene)
         self.model = Model(self.scene, device, particles=particles, x_bins=x_bins)
-        self.solver = Solver(self.model, grid=grid, search=search, workers=workers)
+        self.solver = Solver(self.model, grid=grid, search=search, workers=workers,
+                             neighbor_list=neighbor_list)
         self.device = self.model.device
         self.dt = self.model.dt
         self._states = [self.model.state(), self.model.state()]
@@ -112,6 +115,12 @@ class Simulation:
         return self.model.particle_count
 
     # -- stepping ------------------------------------------------------------------------
+    def set_neighbor_list(self, on: bool) -> None:
+        """Neighbour lists on or off (see :meth:`Solver.set_neighbor_list`); the captured step, if
+        any, is captured again at the next step."""
+        self.solver.set_neighbor_list(on)
+        self._graphs = None
+
     def set_particle_lanes(self, lanes: int) -> None:
         """Threads per particle in the dense particle loop (see :meth:`Solver.set_particle_lanes`);
         the captured step, if any, is captured again at the next step."""

@@ -55,13 +55,15 @@ class Solver:
             this process may use). Warp runs a CPU launch on one thread and releases Python's
             lock while it runs, so the pass is launched as that many contiguous ranges at once;
             results do not depend on the number (every particle's sums run in the same order).
+        neighbor_list: Build neighbour lists once per step (default True; see
+            :meth:`set_neighbor_list`).
 
     Everything is allocated here, nothing in :meth:`step`, so that a step can be captured in a
     CUDA graph.
     """
 
     def __init__(self, model: Model, grid: str | None = None, search: str | None = None,
-                 workers: int | None = None):
+                 workers: int | None = None, neighbor_list: bool | None = None):
         self.model = model
         num = model.scene.numerics
         self.grid = grid or num.grid
@@ -126,7 +128,39 @@ class Solver:
         self.neighbor_grid = g
         # Threads per block of the neighbour passes on CUDA (benchmarks/gpu_step.py compares).
         self.block_dim = 256
+        g.particle_lanes = 1
+        self.set_neighbor_list(True if neighbor_list is None else neighbor_list)
         self.set_particle_lanes(1)
+
+    def set_neighbor_list(self, on: bool) -> None:
+        """Build neighbour lists once per step (default on) for the dense grid's particle loop.
+
+        The grid's stencil is then read once a step, fused with the viscosity pass: every fluid
+        and wall particle lists the j within re + 0.4 l0 of it (both ends of a pair may drift by
+        the 0.2 l0 margin before the last pass), in slot order, and the density, gradient and
+        collision passes sum over that list instead of the ~2-3x more candidates of the stencil.
+        Results are bit for bit those of the grid loop (same pairs, same order). The capacity is
+        fixed (``Model.list_capacity``, 1.6x a lattice neighbourhood); a particle with more
+        candidates reads the grid in every pass instead, so nothing is ever dropped. Other grids
+        and loops ignore the setting.
+        """
+        g, dev, m = self.neighbor_grid, self.model.device, self.model
+        on = bool(on) and self.reorder and self.search == "particle-loop"
+        if on and g.particle_lanes > 1:
+            raise ValueError("neighbour lists and several lanes per particle exclude each other")
+        n = m.particle_count
+        cap = m.list_capacity if on else 0
+        g.list_capacity = cap
+        g.list_index = wp.zeros(max(1, n * cap), dtype=wp.int32, device=dev)
+        g.list_count = wp.zeros(n if on else 1, dtype=wp.int32, device=dev)
+        # Slot-major on a GPU (a warp's 32 threads read 32 consecutive entries); on the CPU each
+        # particle's list is contiguous.
+        g.list_stride_i, g.list_stride_k = (1, n) if dev.is_cuda else (cap, 1)
+        g.list_reach = m.list_reach
+        g.near_fluid = wp.zeros(n if on else 1, dtype=wp.int32, device=dev)
+        g.step_counter = self.status
+        self.neighbor_list = on
+        self.invalidate()
 
     def set_particle_lanes(self, lanes: int) -> None:
         """Use ``lanes`` threads per particle in the dense particle loop (default 1: one thread
@@ -144,6 +178,9 @@ class Solver:
             raise ValueError(f"particle lanes must be >= 1, got {lanes}")
         if lanes > 1 and (self.grid != "dense" or self.search != "particle-loop"):
             raise ValueError("several lanes per particle need the dense grid's particle loop")
+        if lanes > 1 and self.neighbor_list:
+            raise ValueError("several lanes per particle read the grid: turn the neighbour lists off "
+                             "first (set_neighbor_list(False))")
         g, dev = self.neighbor_grid, self.model.device
         size = self.model.particle_count * lanes if lanes > 1 else 1
         g.partial_f = wp.zeros(size, dtype=float, device=dev)
@@ -220,27 +257,35 @@ class Solver:
         predict = PredictData()
         predict.u, predict.ids, predict.x_star, predict.u_star = u, ids, self.x_star, self.u_star
         predict.status, predict.dt = self.status, dt
-        if self.viscous:
+        # With neighbour lists, the later passes read the list the viscosity pass builds.
+        listed = ":list" if self.neighbor_list else ""
+        if listed:
+            g = self.neighbor_grid
+            g.in_cell_order = 1
+            self._run(self.kernels["build_list"], m.particle_count,
+                      [g, x, kind, m.constants, 1 if self.viscous else 0, predict])  # eqs. 7 and 6
+        elif self.viscous:
             self.gather("viscosity", x, predict, kind, self.reorder)  # eqs. 7 and 6
-        else:
+        if not self.viscous:
             self._launch(integrate.predict, m.particle_count,  # eq. 6, nu = 0
                          inputs=[x, kind, m.constants, predict])
         density = DensityData()
         density.n, density.p = state_out.particle_n, state_out.particle_p
-        self.gather("density", self.x_star, density, kind, self.reorder)  # eqs. 9 and 8
+        self.gather("density" + listed, self.x_star, density, kind, self.reorder)  # eqs. 9 and 8
         if self.pmin:
             pmin = PminData()
             pmin.p, pmin.p_min = state_out.particle_p, self.p_min
-            self.gather("pmin", self.x_star, pmin, kind, self.reorder)
+            self.gather("pmin" + listed, self.x_star, pmin, kind, self.reorder)
         grad = GradientData()
         grad.p, grad.p_min, grad.u_star = state_out.particle_p, self.p_min, self.u_star
         grad.x_ref, grad.ids, grad.x_out, grad.u_out = x, ids, x_corr, u_corr
         grad.status, grad.dt = self.status, dt
-        self.gather("gradient", self.x_star, grad, kind, self.reorder)  # eqs. 10 and 11
+        self.gather("gradient" + listed, self.x_star, grad, kind, self.reorder)  # eqs. 10 and 11
         if self.collision:
             col = CollisionData()
             col.kind, col.u = kind, u_corr
             col.x_out, col.u_out, col.dt = state_out.particle_x, state_out.particle_u, dt
+            # The collision's reach (~1.1 l0) is a few cells' slabs: the grid beats a list there.
             self.gather("collision", x_corr, col, kind, self.reorder)  # METHOD.md step 6
         for status in self.worker_status:
             self._launch(grid_kernels.advance_step_counter, 1, inputs=[status])
@@ -283,7 +328,7 @@ class Solver:
         g.in_cell_order = 1 if cell_order else 0
         dim = m.cell_count * g.cell_lanes if self.search == "cell-loop" else m.particle_count
         lanes = g.particle_lanes
-        if lanes > 1:
+        if lanes > 1 and not name.endswith(":list"):
             self._run(self.kernels[name], dim * lanes, [g, x, kind, m.constants, data])
             self._run(self.kernels[name + ":combine"], dim, [g, x, kind, m.constants, data])
         else:

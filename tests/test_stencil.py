@@ -100,9 +100,8 @@ def test_lanes_per_particle_sum_the_same_neighbours(lanes, device):
     stencil's rows; combined, they count exactly the brute-force neighbours and the run agrees
     with one thread per particle to float32 rounding (pmin gradient included: a min, not a sum)."""
     scene = small_scene("dam_break_3d", particle_spacing=0.025, physics={"pressure_gradient": "pmin"})
-    one = mpswarp.Simulation(scene, device=device)
-    one.solver.set_particle_lanes(1)
-    many = mpswarp.Simulation(scene, device=device)
+    one = mpswarp.Simulation(scene, device=device, neighbor_list=False)
+    many = mpswarp.Simulation(scene, device=device, neighbor_list=False)
     many.solver.set_particle_lanes(lanes)
     x = wp.array(one.model.initial_x, dtype=wp.vec3, device=device)
     pos = one.model.initial_x.astype(np.float64)
@@ -128,7 +127,8 @@ def test_recorded_cpu_step_replays_the_same_step():
     fresh.check()
     assert np.array_equal(replayed.particle_positions(), fresh.particle_positions())
     assert len(replayed.solver._programs) == 2
-    replayed.set_particle_lanes(2)
+    replayed.set_neighbor_list(False)
     assert not replayed.solver._programs
+    replayed.set_particle_lanes(2)
     replayed.step(1)
     assert replayed.solver.neighbor_grid.particle_lanes == 2 and len(replayed.solver._programs) == 1

@@ -1,0 +1,129 @@
+"""The step's neighbour lists: built once per step with the viscosity pass, read by the density
+and gradient passes.
+
+References: the same run with every pass reading the grid (the lists must give its sums bit for
+bit: same pairs, same order), and a brute-force float64 distance test of every pair.
+"""
+
+import numpy as np
+import pytest
+
+import mpswarp
+from conftest import small_scene
+from mpswarp.particles import FLUID, WALL
+
+
+def scene_2d():
+    return small_scene(particle_spacing=0.146 / 16)
+
+
+def scene_3d(**physics):
+    return small_scene("dam_break_3d", particle_spacing=0.025, **({"physics": physics} if physics else {}))
+
+
+def run(scene, device, steps, lists, capacity=None):
+    sim = mpswarp.Simulation(scene, device=device, neighbor_list=lists)
+    if capacity is not None:
+        sim.model.list_capacity = capacity
+        sim.set_neighbor_list(lists)
+    sim.step(steps)
+    return sim
+
+
+def assert_same_run(a, b):
+    assert np.array_equal(a.particle_positions(), b.particle_positions())
+    assert np.array_equal(a._by_id(a.state.particle_u), b._by_id(b.state.particle_u))
+    assert np.array_equal(a.fluid_pressures(), b.fluid_pressures())
+
+
+@pytest.mark.parametrize("case", ["2d", "3d", "3d-pmin", "2d-inviscid"])
+def test_lists_give_the_grid_loops_sums_bit_for_bit(case, device):
+    """Positions, velocities and fluid pressures after 40 steps are those of the run whose passes
+    all read the grid: the lists hold the same candidates in the same order."""
+    scene = {"2d": scene_2d, "3d": scene_3d}[case[:2]]()
+    if case == "3d-pmin":
+        scene = scene_3d(pressure_gradient="pmin")
+    if case == "2d-inviscid":
+        scene = small_scene(particle_spacing=0.146 / 16,
+                            physics={"kinematic_viscosity": 0.0, "artificial_viscosity": 0.0})
+        assert scene.effective_viscosity == 0.0
+    listed = run(scene, device, 40, True)
+    assert listed.solver.neighbor_list
+    assert_same_run(listed, run(scene, device, 40, False))
+
+
+def test_list_holds_exactly_the_pairs_within_reach(device):
+    """After a step, each fluid slot's list is every other slot within re + 0.4 l0 of it at the
+    step's build positions, in slot order (brute force in float64; pairs within 1e-5 of the
+    reach are left out of the comparison, float32 may round them either way). Walls hold no list."""
+    sim = run(scene_3d(), device, 5, True)
+    g = sim.solver.neighbor_grid
+    x = sim.solver.x_sorted.numpy().astype(np.float64)
+    kind = sim.state.particle_kind.numpy()
+    n, cap = len(x), g.list_capacity
+    count = g.list_count.numpy()
+    index = g.list_index.numpy()
+    reach2 = sim.model.list_reach ** 2
+    fluid = np.flatnonzero(kind == FLUID)
+    assert np.all(count[kind == WALL] == cap + 1)
+    assert fluid.size > 0 and np.all(count[fluid] <= cap)
+    for i in fluid:
+        r2 = ((x - x[i]) ** 2).sum(axis=1)
+        r2[i] = np.inf
+        sure = np.abs(r2 - reach2) > 1e-5 * reach2
+        want = np.flatnonzero((r2 < reach2) & sure)
+        if sim.device.is_cuda:
+            got = index[i + n * np.arange(count[i])]
+        else:
+            got = index[i * cap: i * cap + count[i]]
+        assert np.all(np.diff(got) > 0), "the list is in slot order"
+        np.testing.assert_array_equal(got[sure[got]], want)
+
+
+def test_walls_out_of_every_fluid_particles_reach_are_skipped(device):
+    """Walls with no fluid particle within re + 0.4 l0 (brute force, at the step's build
+    positions) get n = 0 and P = 0; every other wall has the grid run's number density and
+    pressure (the skipped ones are the only walls whose pressure no fluid particle reads)."""
+    scene = scene_2d()
+    listed, grid = run(scene, device, 3, True), run(scene, device, 3, False)
+    x = listed.solver.x_sorted.numpy().astype(np.float64)
+    kind = listed.state.particle_kind.numpy()
+    n_listed = listed.state.particle_n.numpy()
+    by_id = listed.state.particle_id.numpy()
+    n_grid = grid._by_id(grid.state.particle_n)[by_id]  # the grid run's n, in the listed run's slots
+    fluid = x[kind == FLUID]
+    walls = np.flatnonzero(kind == WALL)
+    nearest2 = np.array([((fluid - x[w]) ** 2).sum(axis=1).min() for w in walls])
+    reached = nearest2 < listed.model.list_reach ** 2
+    assert reached.any() and (~reached).any()
+    assert np.all(n_listed[walls[~reached]] == 0.0)
+    np.testing.assert_array_equal(n_listed[walls[reached]], n_grid[walls[reached]])
+    p_listed = listed.state.particle_p.numpy()
+    p_grid = grid._by_id(grid.state.particle_p)[by_id]
+    assert np.all(p_listed[walls[~reached]] == 0.0)
+    np.testing.assert_array_equal(p_listed[walls[reached]], p_grid[walls[reached]])
+    assert np.all(n_grid[walls[~reached]] > 0.0)
+
+
+@pytest.mark.parametrize("capacity", [8, 16])
+def test_overflowing_lists_read_the_grid(capacity, device):
+    """A list too small for its particle's candidates is not truncated: that particle reads the
+    grid in every pass, and the run is still the grid run bit for bit (2D interior particles hold
+    20 candidates: capacity 8 overflows everywhere, 16 at some particles only)."""
+    scene = scene_2d()
+    listed = run(scene, device, 30, True, capacity=capacity)
+    count = listed.solver.neighbor_grid.list_count.numpy()
+    kind = listed.state.particle_kind.numpy()
+    over = count[kind == FLUID] > capacity
+    assert over.any() and (capacity == 8 or not over.all())
+    assert_same_run(listed, run(scene, device, 30, False))
+
+
+def test_lanes_need_the_lists_off():
+    sim = mpswarp.Simulation(scene_2d(), device="cpu")
+    with pytest.raises(ValueError, match="neighbour lists"):
+        sim.set_particle_lanes(3)
+    sim.set_neighbor_list(False)
+    sim.set_particle_lanes(3)
+    with pytest.raises(ValueError, match="lanes per particle"):
+        sim.set_neighbor_list(True)
