@@ -27,10 +27,12 @@ import sys
 from pathlib import Path
 
 RESULTS = Path(__file__).parent / "results"
-# "cubes": the dense grid read as the seed reads it, every particle of the 3^d cubes (x_bins = 1);
-# "dense" clips each row of cubes to reach (the production default).
-VARIANTS = [("all-pairs", "dense"), ("particle-loop", "cubes"), ("particle-loop", "dense"), ("particle-loop", "hash"),
-            ("cell-loop", "dense")]
+# "cubes": the dense grid read as the seed reads it, every particle of the 3^d cubes, by every pass
+# (x_bins = 1, no neighbour lists); "clipped": each row of cubes clipped to reach, every pass reading
+# the grid; "dense": clipped, with neighbour lists built once per step (the production default).
+VARIANTS = [("all-pairs", "dense"), ("particle-loop", "cubes"), ("particle-loop", "clipped"),
+            ("particle-loop", "dense"), ("particle-loop", "hash"), ("cell-loop", "dense")]
+DENSE_VARIANTS = {"cubes": dict(x_bins=1, neighbor_list=False), "clipped": dict(neighbor_list=False)}
 FIXED_TIME = 0.1  # simulated seconds for the "time to a fixed simulated time" column
 A = 0.146
 
@@ -51,15 +53,16 @@ def measure(name, resolution, search, grid, device, graph, steps, repeats) -> di
     import mpswarp
     from timing import seconds_per_step
 
-    sim = mpswarp.Simulation(scene_at(name, resolution), device=device, grid="dense" if grid == "cubes" else grid,
-                             search=search, use_graph=graph, x_bins=1 if grid == "cubes" else None)
+    sim = mpswarp.Simulation(scene_at(name, resolution), device=device, grid="dense" if grid in DENSE_VARIANTS else grid,
+                             search=search, use_graph=graph, **DENSE_VARIANTS.get(grid, {}))
     ms = seconds_per_step(sim, steps, repeats) * 1e3
     pool = wp.get_mempool_used_mem_high(sim.device) if sim.device.is_cuda and wp.is_mempool_enabled(sim.device) else 0
     return {
         "scene": name, "device": sim.device.alias, "device_name": sim.device.name, "search": search,
         "grid": "-" if search == "all-pairs" else grid, "graph": bool(sim.use_graph),
         "particles": sim.particle_count, "fluid": sim.fluid_count, "l0": sim.model.l0, "dt": sim.dt,
-        "x_bins": sim.model.x_bins, "particle_lanes": sim.solver.neighbor_grid.particle_lanes,
+        "x_bins": sim.model.x_bins, "neighbor_list": sim.solver.neighbor_list,
+        "particle_lanes": sim.solver.neighbor_grid.particle_lanes,
         "workers": sim.solver.workers,
         "ms_per_step": ms, "fluid_steps_per_s": sim.fluid_count / (ms * 1e-3),
         "time_to_fixed_s": ms * 1e-3 * math.ceil(FIXED_TIME / sim.dt),
@@ -115,7 +118,7 @@ def main() -> None:
         row = json.loads(out.stdout.strip().splitlines()[-1])
         rows.append(row)
         print(f"{row['device_name']:>24s} {name:13s} {row['particles']:>9,d} p ({row['fluid']:>9,d} fluid) "
-              f"{search:13s} {row['grid']:5s} {row['ms_per_step']:9.3f} ms/step "
+              f"{search:13s} {row['grid']:7s} {row['ms_per_step']:9.3f} ms/step "
               f"{row['fluid_steps_per_s']:10.3g} fluid-steps/s  to {FIXED_TIME:g} s: {row['time_to_fixed_s']:8.2f} s  "
               f"dev {row['device_peak_MiB']:7.1f} MiB  host {row['host_peak_MiB']:7.1f} MiB", flush=True)
         write(rows, tag, plot=False)  # tables so far: a run cut short keeps what it measured

@@ -85,8 +85,10 @@ class PassSpec:
     """One neighbour pass: its data struct, accumulator type, funcs and particle masks."""
 
     def __init__(self, name, data_type, acc_type, init, pair, finish, targets, sources, short_range=False,
-                 combine="add"):
+                 combine="add", compacts=False):
         self.name = name
+        # Over neighbour lists: keep in i's list only the j this pass summed (see _make_list_kernel).
+        self.compacts = compacts
         # How the partial results of a particle's lanes combine (their init is the identity of
         # "add"; "min" takes init on every lane, which min leaves unchanged).
         self.combine = combine
@@ -109,7 +111,7 @@ PASSES = (
              passes.viscosity_pair, passes.viscosity_finish, MASK_FLUID, MASK_FLUID_WALL),
     # seed eq. 9 + eq. 8: fluid and wall i, over every present particle
     PassSpec("density", passes.DensityData, float, passes.density_init,
-             passes.density_pair, passes.density_finish, MASK_FLUID_WALL, MASK_PRESENT),
+             passes.density_pair, passes.density_finish, MASK_FLUID_WALL, MASK_PRESENT, compacts=True),
     PassSpec("pmin", passes.PminData, float, passes.pmin_init,
              passes.pmin_pair, passes.pmin_finish, MASK_FLUID, MASK_FLUID_WALL, combine="min"),
     # seed eq. 10 + eq. 11
@@ -391,8 +393,15 @@ def _make_list_kernel(spec, module):
     The list holds i's candidates in slot order, the order the grid's rows give them, and visit
     filters them exactly as the grid loop does: the sums are the grid loop's, bit for bit. A
     particle whose list overflowed its capacity reads the grid instead.
+
+    The density pass (``spec.compacts``) also drops from the list every j beyond re at the
+    temporary positions, which are also those of the passes after it (P_min, gradient): these
+    then read only their ~n0 neighbours (12 in 2D, 32 in 3D on the lattice) instead of the
+    build's 20 / 80 candidates, still in slot order.
     """
     process = _make_process(spec, "dense")
+    compact = spec.compacts
+    sources = spec.sources
     visit = _make_visit(spec)
     init = spec.init
     finish = spec.finish
@@ -418,8 +427,19 @@ def _make_list_kernel(spec, module):
                 xi = x[i]
                 acc = init(c, d, i)
                 base = i * g.list_stride_i
+                kept = int(0)
                 for k in range(count):
-                    acc = visit(c, d, x, kind, i, xi, g.list_index[base + k * g.list_stride_k], acc)
+                    j = g.list_index[base + k * g.list_stride_k]
+                    if wp.static(compact):
+                        # Keep the j this pass sums (visit's own test); in place, kept <= k.
+                        xij = x[j] - xi
+                        r2 = wp.dot(xij, xij)
+                        if r2 < c.re2 and r2 > c.coincident2 and in_mask(kind[j], sources):
+                            g.list_index[base + kept * g.list_stride_k] = j
+                            kept += 1
+                    acc = visit(c, d, x, kind, i, xi, j, acc)
+                if wp.static(compact):
+                    g.list_count[i] = kept
                 finish(c, d, i, xi, acc)
 
     return kernel

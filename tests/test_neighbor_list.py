@@ -7,10 +7,12 @@ bit: same pairs, same order), and a brute-force float64 distance test of every p
 
 import numpy as np
 import pytest
+import warp as wp
 
 import mpswarp
 from conftest import small_scene
-from mpswarp.particles import FLUID, WALL
+from mpswarp.kernels.passes import PredictData
+from mpswarp.particles import DUMMY, FLUID, WALL
 
 
 def scene_2d():
@@ -52,32 +54,45 @@ def test_lists_give_the_grid_loops_sums_bit_for_bit(case, device):
     assert_same_run(listed, run(scene, device, 40, False))
 
 
-def test_list_holds_exactly_the_pairs_within_reach(device):
-    """After a step, each fluid slot's list is every other slot within re + 0.4 l0 of it at the
-    step's build positions, in slot order (brute force in float64; pairs within 1e-5 of the
-    reach are left out of the comparison, float32 may round them either way). Walls hold no list."""
-    sim = run(scene_3d(), device, 5, True)
+def list_of(sim, i):
     g = sim.solver.neighbor_grid
-    x = sim.solver.x_sorted.numpy().astype(np.float64)
+    count, index = g.list_count.numpy()[i], g.list_index.numpy()
+    if sim.device.is_cuda:  # slot-major
+        return index[i + sim.particle_count * np.arange(count)]
+    return index[i * g.list_capacity: i * g.list_capacity + count]
+
+
+def assert_lists_hold(sim, x, radius, kinds_kept):
+    """Each fluid slot's list is every other slot of a kept kind within radius of it (float64
+    brute force; pairs within 1e-5 of the radius left out, float32 may round them either way),
+    in slot order."""
     kind = sim.state.particle_kind.numpy()
-    n, cap = len(x), g.list_capacity
-    count = g.list_count.numpy()
-    index = g.list_index.numpy()
-    reach2 = sim.model.list_reach ** 2
     fluid = np.flatnonzero(kind == FLUID)
-    assert np.all(count[kind == WALL] == cap + 1)
-    assert fluid.size > 0 and np.all(count[fluid] <= cap)
+    assert fluid.size > 0
     for i in fluid:
         r2 = ((x - x[i]) ** 2).sum(axis=1)
         r2[i] = np.inf
-        sure = np.abs(r2 - reach2) > 1e-5 * reach2
-        want = np.flatnonzero((r2 < reach2) & sure)
-        if sim.device.is_cuda:
-            got = index[i + n * np.arange(count[i])]
-        else:
-            got = index[i * cap: i * cap + count[i]]
+        sure = np.abs(r2 - radius**2) > 1e-5 * radius**2
+        want = np.flatnonzero((r2 < radius**2) & sure & np.isin(kind, kinds_kept))
+        got = list_of(sim, i)
         assert np.all(np.diff(got) > 0), "the list is in slot order"
         np.testing.assert_array_equal(got[sure[got]], want)
+
+
+def test_lists_hold_exactly_the_pairs_within_reach(device):
+    """Built, a fluid slot's list is every other slot within re + 0.4 l0 at the build positions;
+    after the density pass, the present particles within re at the temporary positions (what
+    P_min and the gradient sum over). Walls hold no list: they read the grid."""
+    sim = run(scene_3d(), device, 5, True)
+    solver, g = sim.solver, sim.solver.neighbor_grid
+    kind = sim.state.particle_kind.numpy()
+    assert np.all(g.list_count.numpy()[kind == WALL] == g.list_capacity + 1)
+    assert_lists_hold(sim, solver.x_star.numpy().astype(np.float64), sim.model.re, [FLUID, WALL, DUMMY])
+    # The build alone, again, at the same build positions (no viscosity: nothing else written).
+    wp.launch(solver.kernels["build_list"], dim=sim.particle_count, device=sim.device,
+              inputs=[g, solver.x_sorted, sim.state.particle_kind, sim.model.constants, 0, PredictData(), 0, 1])
+    assert np.all(g.list_count.numpy()[kind == FLUID] <= g.list_capacity)
+    assert_lists_hold(sim, solver.x_sorted.numpy().astype(np.float64), sim.model.list_reach, [FLUID, WALL, DUMMY])
 
 
 def test_walls_out_of_every_fluid_particles_reach_are_skipped(device):
