@@ -9,7 +9,9 @@
   launched one by one (no graph).
 
 Both run in the same process on the same device; the ratio is what to quote. Also reports the
-real-time factor (simulated seconds per wall second) of dam_break_3d at l0 = 0.01 and 0.005 m.
+real-time factor (simulated seconds per wall second) of dam_break_3d at l0 = 0.01 and 0.005 m, at
+the scene's time step and at twice it (c dt / l0 = 0.8), each next to its surge-front error
+against Martin & Moyce's experiment.
 
     python3 benchmarks/gpu_step.py --device cuda:0 [--l0 0.0029]
 """
@@ -24,9 +26,11 @@ from pathlib import Path
 import warp as wp
 
 import mpswarp
+from mpswarp import validation
 from timing import seconds_per_step
 
 RESULTS = Path(__file__).parent / "results"
+MARTIN_MOYCE = Path(__file__).parent.parent / "tests" / "data" / "martin_moyce_1952.csv"
 
 
 def breakdown(sim, steps=10):
@@ -48,6 +52,8 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--device", default="cuda:0")
     ap.add_argument("--l0", type=float, default=0.0025, help="spacing of the large dam_break_3d [m]")
+    ap.add_argument("--rtf-l0", type=float, nargs="+", default=[0.01, 0.005],
+                    help="spacings of the real-time-factor table [m] (the first also gets a breakdown)")
     ap.add_argument("--steps", type=int, default=50)
     args = ap.parse_args()
     wp.config.log_level = wp.LOG_WARNING
@@ -85,7 +91,7 @@ def main():
               f"Trajectories after the same steps agree to {abs(x_prod - x_base).max():.2e} m (production and "
               f"baseline) and {abs(x_prod - x_grid).max():.2e} m (with and without lists: 0 is bit for bit).", ""]
 
-    for l0 in (args.l0, 0.01):
+    for l0 in (args.l0, args.rtf_l0[0]):
         sim = mpswarp.Simulation(dataclasses.replace(base_scene, particle_spacing=l0), device=dev)
         rows = breakdown(sim)
         total = sum(v for _, v in rows)
@@ -96,21 +102,35 @@ def main():
         lines += [f"| total | {total:.3f} | |", ""]
         del sim
 
-    lines += ["Real-time factor (simulated s per wall s), production step, column 0.25 x 0.2 x 0.5 m:", "",
-              "| l0 [m] | particles | fluid | neighbour lists | lanes per particle | dt [s] | ms/step | real-time factor |",
-              "|---:|---:|---:|---|---:|---:|---:|---:|"]
-    for l0 in (0.01, 0.005):
-        sim = mpswarp.Simulation(dataclasses.replace(base_scene, particle_spacing=l0), device=dev)
-        # the default (lists, one thread per particle); then the grid in every pass with one
-        # thread per particle and with one thread per row of cells for each particle
-        for lists, lanes in ((True, 1), (False, 1), (False, 3 ** (sim.model.dimension - 1))):
-            sim.set_particle_lanes(1)
-            sim.set_neighbor_list(lists)
-            sim.set_particle_lanes(lanes)
-            t = seconds_per_step(sim, 100, 5)
-            lines.append(f"| {l0} | {sim.particle_count:,} | {sim.fluid_count:,} | {'yes' if lists else 'no'} | "
-                         f"{lanes} | {sim.dt:.3g} | {t * 1e3:.3f} | {sim.dt / t:.2f} |")
-        del sim
+    t_ref, z_ref = validation.read_martin_moyce(MARTIN_MOYCE, "a225", t_star_max=2.8)
+    width = base_scene.fluid[0].max[0] - base_scene.fluid[0].min[0]
+    lines += ["Real-time factor (simulated s per wall s), column 0.25 x 0.2 x 0.5 m, with the surge front's "
+              "error against Martin & Moyce (1952, a = 2.25 in series, T* <= 2.8; RMS and largest |Z_sim - Z_exp| "
+              "in units of the column width) of the production run at that dt:", "",
+              "| l0 [m] | particles | fluid | c dt / l0 | neighbour lists | lanes per particle | dt [s] | ms/step | "
+              "real-time factor | front RMS / a | front max / a |",
+              "|---:|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|"]
+    for l0 in args.rtf_l0:
+        for courant in (base_scene.numerics.courant_sound, 0.8):
+            scene = dataclasses.replace(base_scene, particle_spacing=l0,
+                                        numerics=dataclasses.replace(base_scene.numerics, courant_sound=courant))
+            sim = mpswarp.Simulation(scene, device=dev)
+            err = validation.front_errors(validation.surge_front_history(sim, t_ref, width), z_ref)
+            # the default (lists, one thread per particle); at the scene's dt also the grid in every
+            # pass, with one thread per particle and with one thread per row of cells per particle
+            variants = [(True, 1)]
+            if courant == base_scene.numerics.courant_sound:
+                variants += [(False, 1), (False, 3 ** (sim.model.dimension - 1))]
+            for lists, lanes in variants:
+                sim.set_particle_lanes(1)
+                sim.set_neighbor_list(lists)
+                sim.set_particle_lanes(lanes)
+                t = seconds_per_step(sim, 100, 5)
+                front = f"{err.rms:.3f} | {err.max:.3f}" if lists else "same | same"
+                lines.append(f"| {l0} | {sim.particle_count:,} | {sim.fluid_count:,} | {courant:g} | "
+                             f"{'yes' if lists else 'no'} | {lanes} | {sim.dt:.3g} | {t * 1e3:.3f} | {sim.dt / t:.2f} | "
+                             f"{front} |")
+            del sim
     text = "\n".join(lines) + "\n"
     print(text)
     RESULTS.mkdir(parents=True, exist_ok=True)
