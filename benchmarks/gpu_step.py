@@ -1,8 +1,8 @@
 """The production step on CUDA against a straightforward baseline, with a per-kernel breakdown.
 
 - production: the scene's dense cell grid, particle loop, particles in cell order with the
-  stencil clipped to reach by x-slabs, neighbour lists built once per step (fused with the
-  viscosity pass), whole step (grid build included) captured in a CUDA graph and replayed,
+  stencil clipped to reach by x-slabs, neighbour lists recorded by the density pass for the
+  passes after it, whole step (grid build included) captured in a CUDA graph and replayed,
   flags read once per frame; also without the lists (every pass reads the grid) and with whole
   cubes (x_bins = 1, the seed's stencil, no lists);
 - baseline: wp.HashGrid queries in original particle order, one thread per particle, kernels

@@ -66,6 +66,8 @@ def bin_particles(
         cy = wp.clamp(int(wp.floor(q[1])), 0, g.dims[1] - 1)
         cz = wp.clamp(int(wp.floor(q[2])), 0, g.dims[2] - 1)
         key = (cz * g.dims[1] + cy) * bins_x + bx
+        if k == FLUID and g.wall_skip != 0:
+            g.cell_fluid[key // g.x_bins] = 1  # every writer writes 1: no race to lose
     cell_key[i] = key
     sorted_index[i] = i
 

@@ -32,7 +32,6 @@ import warp as wp
 from . import passes
 from .common import (
     FLUID,
-    STATUS_STEP,
     WALL,
     MASK_FLUID,
     MASK_FLUID_WALL,
@@ -66,29 +65,29 @@ class NeighborGrid:
     partial_f: wp.array[float]  # partial sums of the lanes, particle_lanes per particle
     partial_v: wp.array[wp.vec3]
     partial_i: wp.array[wp.int32]
-    # The step's neighbour lists (dense grid, particle loop, cell order): every j within
-    # list_reach of i at the build positions, in slot order; entry k of slot i at
+    # The step's neighbour lists (dense grid, particle loop, cell order): the density pass
+    # records each fluid particle's neighbours within re at r*, in slot order, for the passes
+    # at the same positions after it; entry k of slot i at
     # list_index[i * list_stride_i + k * list_stride_k] (slot-major on a GPU: coalesced).
     list_index: wp.array[wp.int32]
     list_count: wp.array[wp.int32]  # true count: above list_capacity the passes read the grid
     list_capacity: int
     list_stride_i: int
     list_stride_k: int
-    list_reach: float  # re + 2 x margin [m]: both ends of a pair may drift by the margin
-    # Walls within list_reach of a fluid particle, stamped with the step number when the lists
-    # are built; the density pass skips the others (no fluid can read their pressure).
-    near_fluid: wp.array[wp.int32]
-    step_counter: wp.array[wp.int32]  # the status array: its STATUS_STEP slot is the stamp
+    # With wall_skip: 1 for each cell holding a fluid particle at the build (cleared every
+    # step), and the density pass leaves out the walls with no such cell among their 3^d.
+    cell_fluid: wp.array[wp.int32]
+    wall_skip: int
 
 
 class PassSpec:
     """One neighbour pass: its data struct, accumulator type, funcs and particle masks."""
 
     def __init__(self, name, data_type, acc_type, init, pair, finish, targets, sources, short_range=False,
-                 combine="add", compacts=False):
+                 combine="add", records=False):
         self.name = name
-        # Over neighbour lists: keep in i's list only the j this pass summed (see _make_list_kernel).
-        self.compacts = compacts
+        # With neighbour lists: this pass records each fluid particle's list (_make_record_kernel).
+        self.records = records
         # How the partial results of a particle's lanes combine (their init is the identity of
         # "add"; "min" takes init on every lane, which min leaves unchanged).
         self.combine = combine
@@ -111,7 +110,7 @@ PASSES = (
              passes.viscosity_pair, passes.viscosity_finish, MASK_FLUID, MASK_FLUID_WALL),
     # seed eq. 9 + eq. 8: fluid and wall i, over every present particle
     PassSpec("density", passes.DensityData, float, passes.density_init,
-             passes.density_pair, passes.density_finish, MASK_FLUID_WALL, MASK_PRESENT, compacts=True),
+             passes.density_pair, passes.density_finish, MASK_FLUID_WALL, MASK_PRESENT, records=True),
     PassSpec("pmin", passes.PminData, float, passes.pmin_init,
              passes.pmin_pair, passes.pmin_finish, MASK_FLUID, MASK_FLUID_WALL, combine="min"),
     # seed eq. 10 + eq. 11
@@ -186,6 +185,26 @@ def row_slots(g: NeighborGrid, q: wp.vec3, rc: float, ky: int, kz: int) -> wp.ve
         return wp.vec2i(0, 0)
     row = (kz * g.dims[1] + ky) * bins_x
     return wp.vec2i(g.bin_start[row + b0], g.bin_start[row + b1 + 1])
+
+
+@wp.func
+def fluid_near(g: NeighborGrid, xi: wp.vec3) -> bool:
+    """Whether a cell of the 3^d around xi held a fluid particle at the build.
+
+    A fluid particle reaches xi at r* (within the 0.2 l0 margin of its build position) only from
+    within re + 0.2 l0 = one cell side, so only from these cells.
+    """
+    q = (xi - g.origin) * g.inv_cell
+    cx = int(wp.floor(q[0]))
+    cy = int(wp.floor(q[1]))
+    cz = int(wp.floor(q[2]))
+    for kz in range(wp.max(cz - 1, 0), wp.min(cz + 1, g.dims[2] - 1) + 1):
+        for ky in range(wp.max(cy - 1, 0), wp.min(cy + 1, g.dims[1] - 1) + 1):
+            row = (kz * g.dims[1] + ky) * g.dims[0]
+            for kx in range(wp.max(cx - 1, 0), wp.min(cx + 1, g.dims[0] - 1) + 1):
+                if g.cell_fluid[row + kx] != 0:
+                    return True
+    return False
 
 
 def _make_reach(short_range):
@@ -388,20 +407,16 @@ def _make_kernel(spec, grid, search, module):
 
 
 def _make_list_kernel(spec, module):
-    """Pass ``spec`` over the step's neighbour lists (dense grid, particle loop, cell order).
+    """Pass ``spec`` over the neighbour lists that the density pass recorded.
 
-    The list holds i's candidates in slot order, the order the grid's rows give them, and visit
-    filters them exactly as the grid loop does: the sums are the grid loop's, bit for bit. A
-    particle whose list overflowed its capacity reads the grid instead.
-
-    The density pass (``spec.compacts``) also drops from the list every j beyond re at the
-    temporary positions, which are also those of the passes after it (P_min, gradient): these
-    then read only their ~n0 neighbours (12 in 2D, 32 in 3D on the lattice) instead of the
-    build's 20 / 80 candidates, still in slot order.
+    A list holds, in slot order, the j within re of i at r*. P_min and the gradient read r*, so
+    these are exactly the j they sum; the collision pass reads the corrected positions, each
+    within 0.4 l0 of r* (both within the 0.2 l0 margin of the build), so its pairs, closer than
+    the collision distance (< l0) there, are closer than l0 + 0.8 l0 < re at r*: in the list.
+    Either way the sums are the grid loop's, bit for bit. A particle whose list overflowed
+    reads the grid.
     """
     process = _make_process(spec, "dense")
-    compact = spec.compacts
-    sources = spec.sources
     visit = _make_visit(spec)
     init = spec.init
     finish = spec.finish
@@ -414,87 +429,71 @@ def _make_list_kernel(spec, module):
         d: data_type, first: int, stride: int,
     ):
         i = first + wp.tid() * stride
-        ki = kind[i]
-        if in_mask(ki, targets):
+        if in_mask(kind[i], targets):
             count = g.list_count[i]
-            if ki != FLUID and g.near_fluid[i] != g.step_counter[STATUS_STEP]:
-                # A wall that no fluid particle can reach this step, so whose pressure nothing
-                # reads: its sum is left out (density: n = 0, P = 0).
-                finish(c, d, i, x[i], init(c, d, i))
-            elif count > g.list_capacity:
+            if count > g.list_capacity:
                 finish(c, d, i, x[i], process(g, x, kind, c, d, i, 0, 1))
             else:
                 xi = x[i]
                 acc = init(c, d, i)
                 base = i * g.list_stride_i
-                kept = int(0)
                 for k in range(count):
-                    j = g.list_index[base + k * g.list_stride_k]
-                    if wp.static(compact):
-                        # Keep the j this pass sums (visit's own test); in place, kept <= k.
-                        xij = x[j] - xi
-                        r2 = wp.dot(xij, xij)
-                        if r2 < c.re2 and r2 > c.coincident2 and in_mask(kind[j], sources):
-                            g.list_index[base + kept * g.list_stride_k] = j
-                            kept += 1
-                    acc = visit(c, d, x, kind, i, xi, j, acc)
-                if wp.static(compact):
-                    g.list_count[i] = kept
+                    acc = visit(c, d, x, kind, i, xi, g.list_index[base + k * g.list_stride_k], acc)
                 finish(c, d, i, xi, acc)
 
     return kernel
 
 
-def _make_build_list(module):
-    """Kernel that builds the step's neighbour lists, fused with the viscosity pass.
+def _make_record_kernel(spec, module):
+    """Pass ``spec`` (density) over the grid, recording each fluid particle's neighbour list.
 
-    Every fluid particle lists the j within list_reach of it at the build positions x, and sums
-    viscosity over the same candidates in the same order as the viscosity pass (``viscous``),
-    so that the step reads the grid's wide stencil once for the density and gradient passes.
+    A fluid particle sums exactly as the grid loop does (same candidates, same test, same
+    order) and lists the j it summed, up to the capacity (its count is the true number: above
+    capacity the passes after it read the grid). A wall reads the grid, and with ``wall_skip``
+    only when a cell of its 3^d holds fluid: the others, whose pressure no fluid particle can
+    read, get the pass's initial value (density: n = 0, P = 0).
     """
-    spec = next(s for s in PASSES if s.name == "viscosity")
-    pair, finish, sources = spec.pair, spec.finish, spec.sources
+    process = _make_process(spec, "dense")
+    pair, init, finish = spec.pair, spec.init, spec.finish
+    targets, sources = spec.targets, spec.sources
+    data_type = spec.data_type
 
-    @wp.kernel(module=module, name="build_list")
+    @wp.kernel(module=module, name=f"{spec.name}_record")
     def kernel(
         g: NeighborGrid, x: wp.array[wp.vec3], kind: wp.array[wp.int32], c: Constants,
-        viscous: int, d: passes.PredictData, first: int, stride: int,
+        d: data_type, first: int, stride: int,
     ):
         i = first + wp.tid() * stride
-        if kind[i] != FLUID:
-            # Walls only need density, and read the grid for it once (cheaper than a list they
-            # would build and read once); a count above capacity sends them there.
-            g.list_count[i] = g.list_capacity + 1
-        else:
-            fuse = viscous != 0
+        ki = kind[i]
+        if in_mask(ki, targets):
             xi = x[i]
-            acc = wp.vec3(0.0)
-            reach2 = g.list_reach * g.list_reach
-            stamp = g.step_counter[STATUS_STEP]
-            q = (xi - g.origin) * g.inv_cell
-            rc = g.list_reach * g.inv_cell
-            rows = stencil_rows(g, q, rc)
-            base = i * g.list_stride_i
-            count = int(0)
-            for kz in range(rows[2], rows[3] + 1):
-                for ky in range(rows[0], rows[1] + 1):
-                    span = row_slots(g, q, rc, ky, kz)
-                    for j in range(span[0], span[1]):
-                        if j != i:
-                            xij = x[j] - xi
-                            r2 = wp.dot(xij, xij)
-                            if r2 < reach2:
-                                if count < g.list_capacity:
-                                    g.list_index[base + count * g.list_stride_k] = j
-                                count += 1
-                                kj = kind[j]
-                                if kj == WALL:
-                                    g.near_fluid[j] = stamp
-                                # The viscosity pass's own test (visit), on the same xij and r2.
-                                if fuse and r2 < c.re2 and r2 > c.coincident2 and in_mask(kj, sources):
-                                    acc = pair(c, d, i, j, xij, r2, acc)
-            g.list_count[i] = count
-            if fuse:
+            if ki != FLUID:
+                if g.wall_skip != 0 and not fluid_near(g, xi):
+                    finish(c, d, i, xi, init(c, d, i))
+                else:
+                    finish(c, d, i, xi, process(g, x, kind, c, d, i, 0, 1))
+            else:
+                acc = init(c, d, i)
+                q = (xi - g.origin) * g.inv_cell
+                rc = g.query_radius * g.inv_cell
+                rows = stencil_rows(g, q, rc)
+                base = i * g.list_stride_i
+                count = int(0)
+                for kz in range(rows[2], rows[3] + 1):
+                    for ky in range(rows[0], rows[1] + 1):
+                        span = row_slots(g, q, rc, ky, kz)
+                        for j in range(span[0], span[1]):
+                            if j != i:
+                                xij = x[j] - xi
+                                r2 = wp.dot(xij, xij)
+                                # visit's test, then visit's pair, and the j is listed
+                                if r2 < c.re2 and r2 > c.coincident2:
+                                    if in_mask(kind[j], sources):
+                                        if count < g.list_capacity:
+                                            g.list_index[base + count * g.list_stride_k] = j
+                                        count += 1
+                                        acc = pair(c, d, i, j, xij, r2, acc)
+                g.list_count[i] = count
                 finish(c, d, i, xi, acc)
 
     return kernel
@@ -515,8 +514,9 @@ def neighbor_kernels(grid: str, search: str) -> dict:
                 kernels[spec.name + ":combine"] = _make_combine(spec, grid, module)
         if grid == "dense" and search == "particle-loop":
             for spec in PASSES:
-                if spec.name in ("density", "pmin", "gradient"):
+                if spec.records:
+                    kernels[spec.name + ":list"] = _make_record_kernel(spec, module)
+                elif spec.name in ("pmin", "gradient", "collision"):
                     kernels[spec.name + ":list"] = _make_list_kernel(spec, module)
-            kernels["build_list"] = _make_build_list(module)
         _CACHE[key] = kernels
     return _CACHE[key]

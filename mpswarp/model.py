@@ -49,7 +49,8 @@ class State:
         particle_u: Velocities [m/s].
         particle_n: Number density n* of the last step [1].
         particle_p: Pressure of the last step [Pa]. With neighbour lists (the default), walls
-            that no fluid particle could reach in the last step are not summed: n = 0, P = 0.
+            with no fluid particle in their 3^d cells at the last step's build are not summed
+            (no fluid particle could reach them): n = 0, P = 0.
         particle_kind: Kind of each slot (0 fluid, 1 wall, 2 dummy, 3 retired).
         particle_id: The scene's index of the particle in each slot. The dense grid keeps the
             particles in cell order, so slots and ids differ after the first step.
@@ -133,11 +134,9 @@ class Model:
         if self.x_bins < 1:
             raise ValueError(f"x_bins must be >= 1, got {self.x_bins}")
         self.bin_count = self.cell_count * self.x_bins
-        # Neighbour lists (Solver.set_neighbor_list): every j within re + 0.4 l0 (both ends of a
-        # pair may drift by the margin), room for 1.6x the lattice's count, in whole 8s.
-        self.list_reach = self.re + 2.0 * VELOCITY_COURANT_LIMIT * l0
-        sites = lattice_sites_within(d, self.list_reach / l0)
-        self.list_capacity = 8 * math.ceil(1.6 * sites / 8)
+        # Neighbour lists (Solver.set_neighbor_list): each fluid particle's neighbours within re,
+        # room for 1.6x the lattice's count (12 in 2D, 32 in 3D for re = 2.1 l0), in whole 8s.
+        self.list_capacity = 8 * math.ceil(1.6 * lattice_sites_within(d, self.re / l0) / 8)
 
         if particles is None:
             counts = count_particles(scene)

@@ -27,6 +27,7 @@ from .kernels.passes import (
     PredictData,
 )
 from .model import Model, State
+from .scene import VELOCITY_COURANT_LIMIT
 
 _INT_MAX = np.iinfo(np.int32).max
 # Slots that record the first offending particle and step start at INT_MAX (atomic_min).
@@ -55,7 +56,7 @@ class Solver:
             this process may use). Warp runs a CPU launch on one thread and releases Python's
             lock while it runs, so the pass is launched as that many contiguous ranges at once;
             results do not depend on the number (every particle's sums run in the same order).
-        neighbor_list: Build neighbour lists once per step (default True; see
+        neighbor_list: Record neighbour lists in the density pass (default True; see
             :meth:`set_neighbor_list`).
 
     Everything is allocated here, nothing in :meth:`step`, so that a step can be captured in a
@@ -129,20 +130,22 @@ class Solver:
         # Threads per block of the neighbour passes on CUDA (benchmarks/gpu_step.py compares).
         self.block_dim = 256
         g.particle_lanes = 1
+        g.wall_skip = 0
         self.set_neighbor_list(True if neighbor_list is None else neighbor_list)
         self.set_particle_lanes(1)
 
     def set_neighbor_list(self, on: bool) -> None:
-        """Build neighbour lists once per step (default on) for the dense grid's particle loop.
+        """Record neighbour lists in the density pass (default on) for the dense particle loop.
 
-        The grid's stencil is then read once a step, fused with the viscosity pass: every fluid
-        and wall particle lists the j within re + 0.4 l0 of it (both ends of a pair may drift by
-        the 0.2 l0 margin before the last pass), in slot order, and the density, gradient and
-        collision passes sum over that list instead of the ~2-3x more candidates of the stencil.
-        Results are bit for bit those of the grid loop (same pairs, same order). The capacity is
-        fixed (``Model.list_capacity``, 1.6x a lattice neighbourhood); a particle with more
-        candidates reads the grid in every pass instead, so nothing is ever dropped. Other grids
-        and loops ignore the setting.
+        The density pass sums over the grid's stencil at r* as usual and lists, for each fluid
+        particle, the j it summed, in slot order; P_min and the gradient, at the same r*, and the
+        collision model (whose pairs provably lie in it, see ``kernels/neighbors.py``) then read
+        that list (on the 3D lattice 32 entries instead of the stencil's 170 candidates). Their
+        sums are bit for bit the grid loop's (same pairs, same order). The capacity is fixed
+        (``Model.list_capacity``, 1.6x a lattice neighbourhood); a particle with more neighbours
+        reads the grid instead, so nothing is ever dropped. Binning also marks the cells that hold
+        fluid, and the density pass leaves out the walls with no such cell among their 3^d (n = 0,
+        P = 0: no fluid particle can read their pressure). Other grids and loops ignore the setting.
         """
         g, dev, m = self.neighbor_grid, self.model.device, self.model
         on = bool(on) and self.reorder and self.search == "particle-loop"
@@ -156,9 +159,8 @@ class Solver:
         # Slot-major on a GPU (a warp's 32 threads read 32 consecutive entries); on the CPU each
         # particle's list is contiguous.
         g.list_stride_i, g.list_stride_k = (1, n) if dev.is_cuda else (cap, 1)
-        g.list_reach = m.list_reach
-        g.near_fluid = wp.zeros(n if on else 1, dtype=wp.int32, device=dev)
-        g.step_counter = self.status
+        g.wall_skip = 1 if on else 0
+        g.cell_fluid = wp.zeros(m.cell_count if on else 1, dtype=wp.int32, device=dev)
         self.neighbor_list = on
         self.invalidate()
 
@@ -241,6 +243,8 @@ class Solver:
         x_corr, u_corr = (self.x_corr, self.u_corr) if self.collision else (state_out.particle_x, state_out.particle_u)
         # Cubes of side re + 0.2 l0, built once per step; with the dense grid the particles are
         # also gathered into cell order, so that neighbours are contiguous in memory.
+        if self.neighbor_grid.wall_skip:  # cleared, then marked while binning
+            self._call(self.neighbor_grid.cell_fluid.zero_)
         self.build_grid(state_in.particle_x, state_in.particle_kind, state_in.particle_id)
         kind, ids = state_out.particle_kind, state_out.particle_id
         if self.reorder:
@@ -257,16 +261,11 @@ class Solver:
         predict = PredictData()
         predict.u, predict.ids, predict.x_star, predict.u_star = u, ids, self.x_star, self.u_star
         predict.status, predict.dt = self.status, dt
-        # With neighbour lists, the later passes read the list the viscosity pass builds.
+        # With neighbour lists, density records them and P_min and the gradient read them.
         listed = ":list" if self.neighbor_list else ""
-        if listed:
-            g = self.neighbor_grid
-            g.in_cell_order = 1
-            self._run(self.kernels["build_list"], m.particle_count,
-                      [g, x, kind, m.constants, 1 if self.viscous else 0, predict])  # eqs. 7 and 6
-        elif self.viscous:
+        if self.viscous:
             self.gather("viscosity", x, predict, kind, self.reorder)  # eqs. 7 and 6
-        if not self.viscous:
+        else:
             self._launch(integrate.predict, m.particle_count,  # eq. 6, nu = 0
                          inputs=[x, kind, m.constants, predict])
         density = DensityData()
@@ -285,8 +284,10 @@ class Solver:
             col = CollisionData()
             col.kind, col.u = kind, u_corr
             col.x_out, col.u_out, col.dt = state_out.particle_x, state_out.particle_u, dt
-            # The collision's reach (~1.1 l0) is a few cells' slabs: the grid beats a list there.
-            self.gather("collision", x_corr, col, kind, self.reorder)  # METHOD.md step 6
+            # Over the lists only where they provably hold the collision's pairs (see
+            # kernels/neighbors.py, _make_list_kernel): collision distance + 4 margins < re.
+            reach = (m.scene.physics.collision_distance_over_l0 + 4.0 * VELOCITY_COURANT_LIMIT) * m.l0
+            self.gather("collision" + (listed if reach < m.re else ""), x_corr, col, kind, self.reorder)  # step 6
         for status in self.worker_status:
             self._launch(grid_kernels.advance_step_counter, 1, inputs=[status])
 

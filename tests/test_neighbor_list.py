@@ -7,11 +7,9 @@ bit: same pairs, same order), and a brute-force float64 distance test of every p
 
 import numpy as np
 import pytest
-import warp as wp
 
 import mpswarp
 from conftest import small_scene
-from mpswarp.kernels.passes import PredictData
 from mpswarp.particles import DUMMY, FLUID, WALL
 
 
@@ -79,58 +77,51 @@ def assert_lists_hold(sim, x, radius, kinds_kept):
         np.testing.assert_array_equal(got[sure[got]], want)
 
 
-def test_lists_hold_exactly_the_pairs_within_reach(device):
-    """Built, a fluid slot's list is every other slot within re + 0.4 l0 at the build positions;
-    after the density pass, the present particles within re at the temporary positions (what
-    P_min and the gradient sum over). Walls hold no list: they read the grid."""
+def test_lists_hold_exactly_the_neighbours_within_re(device):
+    """After a step, a fluid slot's list is every present particle within re of it at the
+    temporary positions r* (what density, P_min and the gradient sum over), in slot order.
+    Walls hold no list."""
     sim = run(scene_3d(), device, 5, True)
-    solver, g = sim.solver, sim.solver.neighbor_grid
-    kind = sim.state.particle_kind.numpy()
-    assert np.all(g.list_count.numpy()[kind == WALL] == g.list_capacity + 1)
-    assert_lists_hold(sim, solver.x_star.numpy().astype(np.float64), sim.model.re, [FLUID, WALL, DUMMY])
-    # The build alone, again, at the same build positions (no viscosity: nothing else written).
-    wp.launch(solver.kernels["build_list"], dim=sim.particle_count, device=sim.device,
-              inputs=[g, solver.x_sorted, sim.state.particle_kind, sim.model.constants, 0, PredictData(), 0, 1])
-    assert np.all(g.list_count.numpy()[kind == FLUID] <= g.list_capacity)
-    assert_lists_hold(sim, solver.x_sorted.numpy().astype(np.float64), sim.model.list_reach, [FLUID, WALL, DUMMY])
+    assert_lists_hold(sim, sim.solver.x_star.numpy().astype(np.float64), sim.model.re, [FLUID, WALL, DUMMY])
 
 
-def test_walls_out_of_every_fluid_particles_reach_are_skipped(device):
-    """Walls with no fluid particle within re + 0.4 l0 (brute force, at the step's build
-    positions) get n = 0 and P = 0; every other wall has the grid run's number density and
-    pressure (the skipped ones are the only walls whose pressure no fluid particle reads)."""
+def test_walls_with_no_fluid_in_their_cells_are_skipped(device):
+    """A wall whose 3^d cells held no fluid particle at the step's build (numpy, from the
+    positions) gets n = 0 and P = 0; every other wall has the grid run's number density and
+    pressure bit for bit, and so has every wall within re + 0.2 l0 of a fluid particle (the
+    ones a fluid particle can reach at r*)."""
     scene = scene_2d()
     listed, grid = run(scene, device, 3, True), run(scene, device, 3, False)
+    m = listed.model
     x = listed.solver.x_sorted.numpy().astype(np.float64)
     kind = listed.state.particle_kind.numpy()
-    n_listed = listed.state.particle_n.numpy()
     by_id = listed.state.particle_id.numpy()
-    n_grid = grid._by_id(grid.state.particle_n)[by_id]  # the grid run's n, in the listed run's slots
-    fluid = x[kind == FLUID]
+    cell = np.floor((x - m.grid_origin) / m.cell_size).astype(int)
+    fluid_cells = cell[kind == FLUID]
     walls = np.flatnonzero(kind == WALL)
-    nearest2 = np.array([((fluid - x[w]) ** 2).sum(axis=1).min() for w in walls])
-    reached = nearest2 < listed.model.list_reach ** 2
-    assert reached.any() and (~reached).any()
-    assert np.all(n_listed[walls[~reached]] == 0.0)
-    np.testing.assert_array_equal(n_listed[walls[reached]], n_grid[walls[reached]])
-    p_listed = listed.state.particle_p.numpy()
-    p_grid = grid._by_id(grid.state.particle_p)[by_id]
-    assert np.all(p_listed[walls[~reached]] == 0.0)
-    np.testing.assert_array_equal(p_listed[walls[reached]], p_grid[walls[reached]])
-    assert np.all(n_grid[walls[~reached]] > 0.0)
+    skipped = np.array([not np.any(np.all(np.abs(fluid_cells - cell[w]) <= 1, axis=1)) for w in walls])
+    nearest = np.sqrt([((x[kind == FLUID] - x[w]) ** 2).sum(axis=1).min() for w in walls])
+    assert skipped.any() and (~skipped).any()
+    assert not np.any(skipped & (nearest < m.re + 0.2 * m.l0))
+    for name in ("particle_n", "particle_p"):
+        a = getattr(listed.state, name).numpy()
+        b = grid._by_id(getattr(grid.state, name))[by_id]  # the grid run's, in the listed run's slots
+        assert np.all(a[walls[skipped]] == 0.0)
+        np.testing.assert_array_equal(a[walls[~skipped]], b[walls[~skipped]])
+    assert np.all(grid._by_id(grid.state.particle_n)[by_id][walls[skipped]] > 0.0)
 
 
-@pytest.mark.parametrize("capacity", [8, 16])
+@pytest.mark.parametrize("capacity", [4, 10])
 def test_overflowing_lists_read_the_grid(capacity, device):
-    """A list too small for its particle's candidates is not truncated: that particle reads the
-    grid in every pass, and the run is still the grid run bit for bit (2D interior particles hold
-    20 candidates: capacity 8 overflows everywhere, 16 at some particles only)."""
+    """A list too small for its particle's neighbours is not truncated: that particle reads the
+    grid in the passes after density, and the run is still the grid run bit for bit (2D interior
+    particles have 12 neighbours: capacity 4 overflows everywhere, 10 at some particles only)."""
     scene = scene_2d()
     listed = run(scene, device, 30, True, capacity=capacity)
     count = listed.solver.neighbor_grid.list_count.numpy()
     kind = listed.state.particle_kind.numpy()
     over = count[kind == FLUID] > capacity
-    assert over.any() and (capacity == 8 or not over.all())
+    assert over.any() and (capacity == 4 or not over.all())
     assert_same_run(listed, run(scene, device, 30, False))
 
 
