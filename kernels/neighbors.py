@@ -244,7 +244,10 @@ def _make_process(spec, grid):
             r = int(0)  # rows in turn: lane l of a particle's lanes reads rows l, l + lanes, ...
             for kz in range(rows[2], rows[3] + 1):
                 for ky in range(rows[0], rows[1] + 1):
-                    if r % lanes == lane:
+                    take = True
+                    if lanes > 1:  # no integer modulo on the default path
+                        take = r % lanes == lane
+                    if take:
                         span = row_slots(g, q, rc, ky, kz)
                         for k in range(span[0], span[1]):
                             j = k
@@ -369,7 +372,9 @@ def _make_kernel(spec, grid, search, module):
             # GPU, small scenes get enough threads to hide memory latency. One lane: finish here.
             t = first + wp.tid() * stride
             lanes = g.particle_lanes
-            i = t // lanes
+            i = t
+            if lanes > 1:
+                i = t // lanes
             if in_mask(kind[i], targets):
                 acc = process(g, x, kind, c, d, i, t - i * lanes, lanes)
                 if lanes == 1:
