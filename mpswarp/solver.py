@@ -261,7 +261,8 @@ class Solver:
         predict = PredictData()
         predict.u, predict.ids, predict.x_star, predict.u_star = u, ids, self.x_star, self.u_star
         predict.status, predict.dt = self.status, dt
-        # With neighbour lists, density records them and P_min and the gradient read them.
+        # With neighbour lists, density records them and P_min, the gradient and the collision
+        # model read them.
         listed = ":list" if self.neighbor_list else ""
         if self.viscous:
             self.gather("viscosity", x, predict, kind, self.reorder)  # eqs. 7 and 6
@@ -329,7 +330,7 @@ class Solver:
         g.in_cell_order = 1 if cell_order else 0
         dim = m.cell_count * g.cell_lanes if self.search == "cell-loop" else m.particle_count
         lanes = g.particle_lanes
-        if lanes > 1 and not name.endswith(":list"):
+        if lanes > 1:  # never with the lists (set_particle_lanes)
             self._run(self.kernels[name], dim * lanes, [g, x, kind, m.constants, data])
             self._run(self.kernels[name + ":combine"], dim, [g, x, kind, m.constants, data])
         else:

@@ -1,5 +1,5 @@
-"""The step's neighbour lists: built once per step with the viscosity pass, read by the density
-and gradient passes.
+"""The step's neighbour lists: recorded by the density pass, read by P_min, the gradient and the
+collision model.
 
 References: the same run with every pass reading the grid (the lists must give its sums bit for
 bit: same pairs, same order), and a brute-force float64 distance test of every pair.
@@ -36,11 +36,12 @@ def assert_same_run(a, b):
     assert np.array_equal(a.fluid_pressures(), b.fluid_pressures())
 
 
-@pytest.mark.parametrize("case", ["2d", "3d", "3d-pmin", "2d-inviscid"])
+@pytest.mark.parametrize("case", ["2d", "3d", "3d-pmin", "2d-inviscid", "near-coincident"])
 def test_lists_give_the_grid_loops_sums_bit_for_bit(case, device):
     """Positions, velocities and fluid pressures after 40 steps are those of the run whose passes
-    all read the grid: the lists hold the same candidates in the same order."""
-    scene = {"2d": scene_2d, "3d": scene_3d}[case[:2]]()
+    all read the grid: the lists hold the same candidates in the same order (near_coincident_2d:
+    pairs 1e-3 to 0.3 l0 apart, so the collision model acts from the first step)."""
+    scene = {"2d": scene_2d, "3d": scene_3d, "ne": lambda: mpswarp.resolve_scene("near_coincident_2d")}[case[:2]]()
     if case == "3d-pmin":
         scene = scene_3d(pressure_gradient="pmin")
     if case == "2d-inviscid":
