@@ -171,9 +171,10 @@ class Solver:
         Several lanes share each particle's stencil rows (one per row: 3^(d-1)) and their partial
         sums are combined in lane order, so the results do not depend on thread timing. Meant for
         small scenes on a GPU, which have few particles to hide memory latency with (25,000 fluid
-        particles are ~6 warps per streaming multiprocessor); tested against one lane on the CPU,
-        its GPU speed still to be measured before it becomes a default there
-        (benchmarks/gpu_step.py times it).
+        particles are ~6 warps per streaming multiprocessor). Measured on an H200
+        (benchmarks/gpu_step.py), 9 lanes are slower than one at 98k and 478k particles (0.73
+        against 0.42 ms, 3.72 against 0.92 ms per step): one stays the default. Needs the
+        neighbour lists off.
         """
         lanes = int(lanes)
         if lanes < 1:
