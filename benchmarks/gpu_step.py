@@ -26,11 +26,11 @@ from pathlib import Path
 import warp as wp
 
 import mpswarp
+from accuracy import MARTIN_MOYCE, T_STAR_MAX
 from mpswarp import validation
 from timing import seconds_per_step
 
 RESULTS = Path(__file__).parent / "results"
-MARTIN_MOYCE = Path(__file__).parent.parent / "tests" / "data" / "martin_moyce_1952.csv"
 
 
 def breakdown(sim, steps=10):
@@ -102,7 +102,7 @@ def main():
         lines += [f"| total | {total:.3f} | |", ""]
         del sim
 
-    t_ref, z_ref = validation.read_martin_moyce(MARTIN_MOYCE, "a225", t_star_max=2.8)
+    t_ref, z_ref = validation.read_martin_moyce(MARTIN_MOYCE, "a225", t_star_max=T_STAR_MAX)
     width = base_scene.fluid[0].max[0] - base_scene.fluid[0].min[0]
     lines += ["Real-time factor (simulated s per wall s), column 0.25 x 0.2 x 0.5 m, with the surge front's "
               "error against Martin & Moyce (1952, a = 2.25 in series, T* <= 2.8; RMS and largest |Z_sim - Z_exp| "

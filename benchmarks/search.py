@@ -29,7 +29,7 @@ from pathlib import Path
 RESULTS = Path(__file__).parent / "results"
 # "cubes": the dense grid read as the seed reads it, every particle of the 3^d cubes, by every pass
 # (x_bins = 1, no neighbour lists); "clipped": each row of cubes clipped to reach, every pass reading
-# the grid; "dense": clipped, with neighbour lists built once per step (the production default).
+# the grid; "dense": clipped, with the neighbour lists the density pass records (the production default).
 VARIANTS = [("all-pairs", "dense"), ("particle-loop", "cubes"), ("particle-loop", "clipped"),
             ("particle-loop", "dense"), ("particle-loop", "hash"), ("cell-loop", "dense")]
 DENSE_VARIANTS = {"cubes": dict(x_bins=1, neighbor_list=False), "clipped": dict(neighbor_list=False)}

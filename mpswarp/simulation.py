@@ -68,8 +68,9 @@ class Simulation:
             3^d cubes, the seed's stencil, as the search benchmark compares).
         workers: CPU device only: threads that share each neighbour pass (default: the cores
             this process may use; results do not depend on it).
-        neighbor_list: Build neighbour lists once per step for the dense particle loop (default
-            True; results do not depend on it: see :meth:`Solver.set_neighbor_list`).
+        neighbor_list: Record neighbour lists in the density pass for the passes after it, in the
+            dense particle loop (default True; results do not depend on it: see
+            :meth:`Solver.set_neighbor_list`).
 
     Example:
         >>> sim = Simulation("dam_break_2d", device="cpu")

@@ -130,7 +130,6 @@ class Solver:
         # Threads per block of the neighbour passes on CUDA (benchmarks/gpu_step.py compares).
         self.block_dim = 256
         g.particle_lanes = 1
-        g.wall_skip = 0
         self.set_neighbor_list(True if neighbor_list is None else neighbor_list)
         self.set_particle_lanes(1)
 
@@ -162,6 +161,10 @@ class Solver:
         g.wall_skip = 1 if on else 0
         g.cell_fluid = wp.zeros(m.cell_count if on else 1, dtype=wp.int32, device=dev)
         self.neighbor_list = on
+        # The collision pass reads the lists only where they provably hold its pairs (see
+        # kernels/neighbors.py, _make_list_kernel): collision distance + 4 margins < re.
+        reach = (m.scene.physics.collision_distance_over_l0 + 4.0 * VELOCITY_COURANT_LIMIT) * m.l0
+        self.collision_reads_list = on and reach < m.re
         self.invalidate()
 
     def set_particle_lanes(self, lanes: int) -> None:
@@ -286,10 +289,8 @@ class Solver:
             col = CollisionData()
             col.kind, col.u = kind, u_corr
             col.x_out, col.u_out, col.dt = state_out.particle_x, state_out.particle_u, dt
-            # Over the lists only where they provably hold the collision's pairs (see
-            # kernels/neighbors.py, _make_list_kernel): collision distance + 4 margins < re.
-            reach = (m.scene.physics.collision_distance_over_l0 + 4.0 * VELOCITY_COURANT_LIMIT) * m.l0
-            self.gather("collision" + (listed if reach < m.re else ""), x_corr, col, kind, self.reorder)  # step 6
+            self.gather("collision" + (":list" if self.collision_reads_list else ""), x_corr, col, kind,
+                        self.reorder)  # METHOD.md step 6
         for status in self.worker_status:
             self._launch(grid_kernels.advance_step_counter, 1, inputs=[status])
 
