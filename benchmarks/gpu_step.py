@@ -3,8 +3,9 @@
 - production: the scene's dense cell grid, particle loop, particles in cell order with the
   stencil clipped to reach by x-slabs, neighbour lists recorded by the density pass for the
   passes after it, whole step (grid build included) captured in a CUDA graph and replayed,
-  flags read once per frame; also without the lists (every pass reads the grid) and with whole
-  cubes (x_bins = 1, the seed's stencil, no lists);
+  flags read once per frame; also with the other row split across y and z (whole or half
+  cells), 8 slabs per cell, the other list layout, 128 threads per block, without the lists
+  (every pass reads the grid) and with whole cubes (x_bins = 1, the seed's stencil, no lists);
 - baseline: wp.HashGrid queries in original particle order, one thread per particle, kernels
   launched one by one (no graph).
 
@@ -20,6 +21,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import statistics
 from collections import defaultdict
 from pathlib import Path
 
@@ -48,6 +50,43 @@ def breakdown(sim, steps=10):
     return sorted(per.items(), key=lambda kv: -kv[1])
 
 
+def sort_ms(sim, repeats=20):
+    """GPU time of the step's radix sort (CUB, outside Warp's kernel timing): median of CUDA events."""
+    solver, dev = sim.solver, sim.device
+    wp.set_device(dev)
+    start, end = wp.Event(dev, enable_timing=True), wp.Event(dev, enable_timing=True)
+    times = []
+    for _ in range(repeats):
+        wp.record_event(start)
+        wp.utils.radix_sort_pairs(solver.cell_key, solver.sorted_index, sim.particle_count, 0,
+                                  int(sim.model.bin_count).bit_length())
+        wp.record_event(end)
+        wp.synchronize_event(end)
+        times.append(wp.get_event_elapsed_time(start, end))
+    return statistics.median(times)
+
+
+def still_tank_3d(dev, l0, settle=2.0, end=4.0):
+    """hydrostatic_3d (0.48 m deep) at the scene's c dt / l0 and at 0.8: floor pressure against
+    rho g H after ``settle`` s, averaged to ``end`` s, with its noise and the residual speed."""
+    base = mpswarp.resolve_scene("hydrostatic_3d")
+    depth = base.fluid[0].max[1] - base.fluid[0].min[1]
+    rho, g = base.physics.density, base.gravity_magnitude
+    lines = [f"Still tank in 3D (hydrostatic_3d, l0 = {l0} m, {depth} m deep), floor pressure averaged over "
+             f"{settle:g} to {end:g} s against rho g H = {rho * g * depth:,.0f} Pa:", "",
+             "| c dt / l0 | particles | floor error | floor noise (std / rho g H) | RMS speed / sqrt(2 g H) |",
+             "|---:|---:|---:|---:|---:|"]
+    for courant in (base.numerics.courant_sound, 0.8):
+        scene = dataclasses.replace(base, particle_spacing=l0,
+                                    numerics=dataclasses.replace(base.numerics, courant_sound=courant))
+        sim = mpswarp.Simulation(scene, device=dev)
+        err = validation.hydrostatic_errors(validation.hydrostatic_history(sim, end, 0.02), depth, rho, g, settle)
+        lines.append(f"| {courant:g} | {sim.particle_count:,} | {err.bottom:+.4f} | {err.noise:.4f} | "
+                     f"{err.speed_rms:.2e} |")
+        del sim
+    return lines + [""]
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--device", default="cuda:0")
@@ -58,58 +97,69 @@ def main():
     args = ap.parse_args()
     wp.config.log_level = wp.LOG_WARNING
     dev = wp.get_device(args.device)
+    if not dev.is_cuda:
+        raise SystemExit(f"gpu_step.py measures the CUDA step (graph, per-kernel GPU timing): {args.device} is not a "
+                         "CUDA device; benchmarks/search.py compares the CPU device's variants")
     base_scene = mpswarp.resolve_scene("dam_break_3d")
     lines = [f"# CUDA step: {dev.name} ({dev.alias})", ""]
 
     scene = dataclasses.replace(base_scene, particle_spacing=args.l0)
-    prod = mpswarp.Simulation(scene, device=dev)
-    t_prod = seconds_per_step(prod, args.steps, 5)
-    fps_prod = prod.fluid_count / t_prod
-    x_prod = prod.fluid_positions()
-    del prod
-    # Every pass reading the grid's clipped stencil (no neighbour lists).
-    grid_only = mpswarp.Simulation(scene, device=dev, neighbor_list=False)
-    t_grid = seconds_per_step(grid_only, args.steps, 5)
-    x_grid = grid_only.fluid_positions()
-    del grid_only
-    # The same step reading every particle of the 3^3 cubes (the seed's stencil, no x-slabs).
-    cubes = mpswarp.Simulation(scene, device=dev, x_bins=1, neighbor_list=False)
-    t_cubes = seconds_per_step(cubes, args.steps, 5)
-    del cubes
-    base = mpswarp.Simulation(scene, device=dev, grid="hash", use_graph=False)
-    t_base = seconds_per_step(base, args.steps, 5)
-    fps_base = base.fluid_count / t_base
-    x_base = base.fluid_positions()
-    n_fluid, n_all = base.fluid_count, base.particle_count
-    del base
+    # (label, Simulation arguments, change before the first step); the first row is production.
+    other_split = 2 if mpswarp.model.ROW_SPLIT == 1 else 1
+    variants = [
+        ("production (dense, clipped stencil, neighbour lists, graph)", {}, None),
+        (f"production, {other_split} rows per cell across y and z", dict(row_split=other_split), None),
+        ("production, 8 slabs per cell (x_bins = 8)", dict(x_bins=8), None),
+        ("production, lists particle-major", {}, lambda sim: sim.set_neighbor_list(True, "particle-major")),
+        ("production, 128 threads per block", {}, lambda sim: setattr(sim.solver, "block_dim", 128)),
+        ("production without lists (every pass reads the grid)", dict(neighbor_list=False), None),
+        (f"without lists, {other_split} rows per cell", dict(row_split=other_split, neighbor_list=False), None),
+        ("whole cubes (x_bins = 1: the seed's stencil, no lists)", dict(x_bins=1, neighbor_list=False), None),
+        ("baseline (hash, no graph)", dict(grid="hash", use_graph=False), None),
+    ]
+    rows = []
+    for label, kwargs, change in variants:
+        sim = mpswarp.Simulation(scene, device=dev, **kwargs)
+        if change is not None:
+            change(sim)
+        t = seconds_per_step(sim, args.steps, 5)
+        rows.append((label, t, sim.fluid_positions()))
+        n_fluid, n_all = sim.fluid_count, sim.particle_count
+        del sim
+    t_base, x_prod, x_base = rows[-1][1], rows[0][2], rows[-1][2]
     lines += [f"dam_break_3d, l0 = {args.l0} m: {n_all:,} particles, {n_fluid:,} fluid", "",
-              "| variant | ms/step | fluid particle-steps/s | ratio |", "|---|---:|---:|---:|",
-              f"| production (dense, clipped stencil, neighbour lists, graph) | {t_prod * 1e3:.3f} | {fps_prod:.3g} | {t_base / t_prod:.2f} |",
-              f"| production without lists (every pass reads the grid) | {t_grid * 1e3:.3f} | {n_fluid / t_grid:.3g} | {t_base / t_grid:.2f} |",
-              f"| production with whole cubes (x_bins = 1, no lists) | {t_cubes * 1e3:.3f} | {n_fluid / t_cubes:.3g} | {t_base / t_cubes:.2f} |",
-              f"| baseline (hash, no graph) | {t_base * 1e3:.3f} | {fps_base:.3g} | 1.00 |", "",
-              f"Trajectories after the same steps agree to {abs(x_prod - x_base).max():.2e} m (production and "
-              f"baseline) and {abs(x_prod - x_grid).max():.2e} m (with and without lists: 0 is bit for bit).", ""]
+              "| variant | ms/step | fluid particle-steps/s | ratio to baseline | max position difference to "
+              "production [m] |", "|---|---:|---:|---:|---:|"]
+    lines += [f"| {label} | {t * 1e3:.3f} | {n_fluid / t:.3g} | {t_base / t:.2f} | {abs(x - x_prod).max():.2e} |"
+              for label, t, x in rows]
+    lines += ["", f"Positions after the same steps ({3 + 5 * args.steps}); 0 is bit for bit (neighbour lists, their "
+              f"layout and the block size change no result; rows, slabs and the hash grid change the summation "
+              f"order: float32 rounding, {abs(x_prod - x_base).max():.2e} m against the baseline).", ""]
 
-    for l0 in (args.l0, args.rtf_l0[0]):
-        sim = mpswarp.Simulation(dataclasses.replace(base_scene, particle_spacing=l0), device=dev)
+    out = RESULTS / f"gpu_step_{dev.alias.replace(':', '')}.md"
+    write(out, lines)  # after every table: a run cut short keeps what it measured
+    for l0, row_split in ((args.l0, None), (args.l0, other_split), (args.rtf_l0[0], None)):
+        sim = mpswarp.Simulation(dataclasses.replace(base_scene, particle_spacing=l0), device=dev,
+                                 row_split=row_split)
         rows = breakdown(sim)
         total = sum(v for _, v in rows)
-        lines += [f"Per-kernel GPU time of one un-captured production step, l0 = {l0} m "
-                  f"({sim.particle_count:,} particles):", "",
+        lines += [f"Per-kernel GPU time of one un-captured {'production step' if row_split is None else f'step with {row_split} rows per cell'}, "
+                  f"l0 = {l0} m ({sim.particle_count:,} particles):", "",
                   "| kernel | ms | share |", "|---|---:|---:|"]
         lines += [f"| {k} | {v:.3f} | {100 * v / total:.1f} % |" for k, v in rows]
-        lines += [f"| total | {total:.3f} | |", ""]
+        lines += [f"| total | {total:.3f} | |", "",
+                  f"Not in that timing: the radix sort (CUB), {sort_ms(sim):.3f} ms.", ""]
         del sim
+        write(out, lines)
 
     t_ref, z_ref = validation.read_martin_moyce(MARTIN_MOYCE, "a225", t_star_max=T_STAR_MAX)
     width = base_scene.fluid[0].max[0] - base_scene.fluid[0].min[0]
     lines += ["Real-time factor (simulated s per wall s), column 0.25 x 0.2 x 0.5 m, with the surge front's "
               "error against Martin & Moyce (1952, a = 2.25 in series, T* <= 2.8; RMS and largest |Z_sim - Z_exp| "
               "in units of the column width) of the production run at that dt:", "",
-              "| l0 [m] | particles | fluid | c dt / l0 | neighbour lists | lanes per particle | dt [s] | ms/step | "
-              "real-time factor | front RMS / a | front max / a |",
-              "|---:|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|"]
+              "| l0 [m] | particles | fluid | c dt / l0 | neighbour lists | lanes per particle | rows per cell | dt [s] | "
+              "ms/step | real-time factor | front RMS / a | front max / a |",
+              "|---:|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|"]
     for l0 in args.rtf_l0:
         for courant in (base_scene.numerics.courant_sound, 0.8):
             scene = dataclasses.replace(base_scene, particle_spacing=l0,
@@ -118,23 +168,39 @@ def main():
             err = validation.front_errors(validation.surge_front_history(sim, t_ref, width), z_ref)
             # the default (lists, one thread per particle); at the scene's dt also the grid in every
             # pass, with one thread per particle and with one thread per row of cells per particle
-            variants = [(True, 1)]
+            # the default (lists, one thread per particle); at the scene's dt also the grid in every
+            # pass, with one thread per particle and with one thread per row of cells per particle,
+            # and the other row split
+            variants = [(True, 1, None)]
             if courant == base_scene.numerics.courant_sound:
-                variants += [(False, 1), (False, 3 ** (sim.model.dimension - 1))]
-            for lists, lanes in variants:
-                sim.set_particle_lanes(1)
-                sim.set_neighbor_list(lists)
-                sim.set_particle_lanes(lanes)
-                t = seconds_per_step(sim, 100, 5)
-                front = f"{err.rms:.3f} | {err.max:.3f}" if lists else "same | same"
-                lines.append(f"| {l0} | {sim.particle_count:,} | {sim.fluid_count:,} | {courant:g} | "
-                             f"{'yes' if lists else 'no'} | {lanes} | {sim.dt:.3g} | {t * 1e3:.3f} | {sim.dt / t:.2f} | "
-                             f"{front} |")
+                variants += [(False, 1, None), (False, 3 ** (sim.model.dimension - 1), None), (True, 1, other_split)]
+            for lists, lanes, row_split in variants:
+                run = sim if row_split is None else mpswarp.Simulation(scene, device=dev, row_split=row_split)
+                run.set_particle_lanes(1)
+                run.set_neighbor_list(lists)
+                run.set_particle_lanes(lanes)
+                t = seconds_per_step(run, 100, 5)
+                front = f"{err.rms:.3f} | {err.max:.3f}" if run is sim and lists else "same* | same*"
+                lines.append(f"| {l0} | {run.particle_count:,} | {run.fluid_count:,} | {courant:g} | "
+                             f"{'yes' if lists else 'no'} | {lanes} | {run.model.row_split} | {run.dt:.3g} | "
+                             f"{t * 1e3:.3f} | {run.dt / t:.2f} | {front} |")
+                if run is not sim:
+                    del run
             del sim
-    text = "\n".join(lines) + "\n"
-    print(text)
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    (RESULTS / f"gpu_step_{dev.alias.replace(':', '')}.md").write_text(text)
+            write(out, lines)
+    lines += ["", "same*: to float32 rounding (the lists and lanes change no result; rows change the summation "
+              "order only).", ""]
+    lines += still_tank_3d(dev, args.rtf_l0[0])
+    write(out, lines)
+    print("\n".join(lines))
+
+
+def write(path: Path, lines) -> None:
+    """The table so far, replaced whole (a temporary file renamed over it)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text("\n".join(lines) + "\n")
+    tmp.replace(path)
 
 
 if __name__ == "__main__":

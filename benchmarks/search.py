@@ -61,7 +61,7 @@ def measure(name, resolution, search, grid, device, graph, steps, repeats) -> di
         "scene": name, "device": sim.device.alias, "device_name": sim.device.name, "search": search,
         "grid": "-" if search == "all-pairs" else grid, "graph": bool(sim.use_graph),
         "particles": sim.particle_count, "fluid": sim.fluid_count, "l0": sim.model.l0, "dt": sim.dt,
-        "x_bins": sim.model.x_bins, "neighbor_list": sim.solver.neighbor_list,
+        "x_bins": sim.model.x_bins, "row_split": sim.model.row_split, "neighbor_list": sim.solver.neighbor_list,
         "particle_lanes": sim.solver.neighbor_grid.particle_lanes,
         "workers": sim.solver.workers,
         "ms_per_step": ms, "fluid_steps_per_s": sim.fluid_count / (ms * 1e-3),
@@ -78,7 +78,7 @@ def plan(device: str, quick: bool):
         res3 = [0.02, 0.01, 0.005, 0.0025]
         pairs_max = 60_000
     else:
-        res2 = [20, 32] if quick else [20, 32, 64]
+        res2 = [20, 32] if quick else [20, 32, 59]  # a / 59: 6,962 fluid, the "about 7,000"
         res3 = [0.02] if quick else [0.02, 0.01]
         pairs_max = 5_000
     for name, resolutions in (("dam_break_2d", res2), ("dam_break_3d", res3)):

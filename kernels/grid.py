@@ -33,8 +33,9 @@ def bin_particles(
 ):
     """Check each fluid particle (NaN, outside the box), retire it if so, and key it by cell.
 
-    The key orders by cell and, inside a cell, by x-slab (``g.x_bins`` per cell): key =
-    (row * dims_x + cx) * x_bins + slab, so that a row of cells is one run of keys.
+    The key orders by row across y and z (a cell's share of ``g.row_scale`` rows per axis) and,
+    along the row, by x-slab (``g.x_bins`` per cell): key = row * dims_x * x_bins + slab, so that
+    a row is one run of keys.
     """
     i = wp.tid()
     k = kind[i]
@@ -63,11 +64,14 @@ def bin_particles(
         q = (xi - g.origin) * g.inv_cell
         bins_x = g.dims[0] * g.x_bins
         bx = wp.clamp(int(wp.floor(q[0] * float(g.x_bins))), 0, bins_x - 1)
-        cy = wp.clamp(int(wp.floor(q[1])), 0, g.dims[1] - 1)
-        cz = wp.clamp(int(wp.floor(q[2])), 0, g.dims[2] - 1)
-        key = (cz * g.dims[1] + cy) * bins_x + bx
+        ry = wp.clamp(int(wp.floor(q[1] * g.row_scale[0])), 0, g.row_dims[0] - 1)
+        rz = wp.clamp(int(wp.floor(q[2] * g.row_scale[1])), 0, g.row_dims[1] - 1)
+        key = (rz * g.row_dims[0] + ry) * bins_x + bx
         if k == FLUID and g.wall_skip != 0:
-            g.cell_fluid[key // g.x_bins] = 1  # every writer writes 1: no race to lose
+            cy = wp.clamp(int(wp.floor(q[1])), 0, g.dims[1] - 1)
+            cz = wp.clamp(int(wp.floor(q[2])), 0, g.dims[2] - 1)
+            # every writer writes 1: no race to lose
+            g.cell_fluid[(cz * g.dims[1] + cy) * g.dims[0] + bx // g.x_bins] = 1
     cell_key[i] = key
     sorted_index[i] = i
 

@@ -58,6 +58,9 @@ class NeighborGrid:
     inv_cell: float
     dims: wp.vec3i
     x_bins: int  # slabs per cell along x (1: cells only)
+    row_dims: wp.vec2i  # rows of the sort across y and z (cells times the split)
+    row_scale: wp.vec2  # rows per cell across y and z (1: rows of whole cells)
+    row_width: wp.vec2  # 1 / row_scale: a row's width in cells
     clip: int  # 1: clip the stencil to reach; 0: every particle of the 3^d cubes (the seed's)
     in_cell_order: int  # 1: the particle arrays are in sorted order, slot k is particle k
     cell_lanes: int  # threads per cube in the cell loop
@@ -155,10 +158,14 @@ def _make_visit(spec):
 
 @wp.func
 def stencil_rows(g: NeighborGrid, q: wp.vec3, rc: float) -> wp.vec4i:
-    """The rows of cells (y0, y1, z0, z1, inclusive) within rc of q, both in cell units."""
+    """The rows (y0, y1, z0, z1, inclusive) within rc of q (cell units) across y and z."""
+    qy = q[1] * g.row_scale[0]
+    qz = q[2] * g.row_scale[1]
+    ry = rc * g.row_scale[0]
+    rz = rc * g.row_scale[1]
     return wp.vec4i(
-        wp.max(int(wp.floor(q[1] - rc)), 0), wp.min(int(wp.floor(q[1] + rc)), g.dims[1] - 1),
-        wp.max(int(wp.floor(q[2] - rc)), 0), wp.min(int(wp.floor(q[2] + rc)), g.dims[2] - 1),
+        wp.max(int(wp.floor(qy - ry)), 0), wp.min(int(wp.floor(qy + ry)), g.row_dims[0] - 1),
+        wp.max(int(wp.floor(qz - rz)), 0), wp.min(int(wp.floor(qz + rz)), g.row_dims[1] - 1),
     )
 
 
@@ -169,8 +176,10 @@ def row_slots(g: NeighborGrid, q: wp.vec3, rc: float, ky: int, kz: int) -> wp.ve
     Clipped: only the x-slabs within sqrt(rc^2 - d_yz^2) of q, none where d_yz >= rc; unclipped
     (``g.clip == 0``): the whole cells within rc along x.
     """
-    dz = wp.max(wp.max(float(kz) - q[2], q[2] - float(kz + 1)), 0.0)
-    dy = wp.max(wp.max(float(ky) - q[1], q[1] - float(ky + 1)), 0.0)
+    qy = q[1] * g.row_scale[0]
+    qz = q[2] * g.row_scale[1]
+    dz = wp.max(wp.max(float(kz) - qz, qz - float(kz + 1)), 0.0) * g.row_width[1]
+    dy = wp.max(wp.max(float(ky) - qy, qy - float(ky + 1)), 0.0) * g.row_width[0]
     h2 = rc * rc - dy * dy - dz * dz
     if g.clip == 0:
         h2 = rc * rc
@@ -183,7 +192,7 @@ def row_slots(g: NeighborGrid, q: wp.vec3, rc: float, ky: int, kz: int) -> wp.ve
     b1 = wp.min(int(wp.floor((q[0] + h) * fb)), bins_x - 1)
     if b0 > b1:
         return wp.vec2i(0, 0)
-    row = (kz * g.dims[1] + ky) * bins_x
+    row = (kz * g.row_dims[0] + ky) * bins_x
     return wp.vec2i(g.bin_start[row + b0], g.bin_start[row + b1 + 1])
 
 

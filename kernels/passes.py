@@ -152,9 +152,10 @@ def gradient_pair(
     else:
         dp = d.p[j] - d.p_min[i]
     # Near-coincident pairs: w / r^2 -> w(r_cap) / (r r_cap) keeps the push bounded as r -> 0.
+    # w(r_w) / (r r_w) = (re - r_w) / (r r_w^2), one division (r_w < re: the pair is within re).
     r = wp.sqrt(r2)
     r_w = wp.max(r, c.r_cap)
-    return acc + xij * (dp * weight(r_w, c.re) / (r * r_w))
+    return acc + xij * (dp * (c.re - r_w) / (r * r_w * r_w))
 
 
 @wp.func

@@ -19,8 +19,9 @@ from .scene import VELOCITY_COURANT_LIMIT, Scene
 # order, the sort's double-length keys and values, and the hash grid's arrays; the neighbour
 # lists add 4 bytes per entry and a count.
 BYTES_PER_PARTICLE = 2 * (12 + 12 + 4 + 4 + 4 + 4) + (6 * 12 + 4 + 4) + 4 + 4 + 16 + 16
-BYTES_PER_CELL = 4  # per slab of a cell
+BYTES_PER_CELL = 4  # per bin of the sort (a slab of a row of a cell)
 X_BINS = 4  # slabs per cell: 0.575 l0 wide for re = 2.1 l0
+ROW_SPLIT = 1  # rows per cell across y and z on CUDA (benchmarks/gpu_step.py compares 1 and 2)
 
 
 def lattice_sites_within(dimension: int, radius: float) -> int:
@@ -91,11 +92,14 @@ class Model:
         cell_size: Neighbour cell side re + 0.2 l0 [m].
         grid_dims: Cells per axis (1 along z in 2D).
         x_bins: Slabs per cell along x in the dense grid's sort (1: whole cells, the seed's stencil).
+        row_split: Rows per cell across y (and z in 3D) in the dense grid's sort (1: whole cells).
+        row_dims: Rows of the sort across y and z (``grid_dims`` times the split; 1 along z in 2D).
+        bin_count: Bins of the sort: rows x cells along x x slabs.
         constants: The :class:`Constants` struct the kernels receive.
     """
 
     def __init__(self, scene: Scene, device: str | wp.context.Device | None = None,
-                 particles: Particles | None = None, x_bins: int | None = None):
+                 particles: Particles | None = None, x_bins: int | None = None, row_split: int | None = None):
         scene.validate()
         if scene.time_step_adaptation:
             # Here, not in validate(): listing or loading a scene is not running it.
@@ -133,7 +137,19 @@ class Model:
         self.x_bins = X_BINS if x_bins is None else int(x_bins)
         if self.x_bins < 1:
             raise ValueError(f"x_bins must be >= 1, got {self.x_bins}")
-        self.bin_count = self.cell_count * self.x_bins
+        # Rows per cell across y (and z) in the sort key: with 2 a pass reads the stencil as rows of
+        # half cells, each clipped to reach, which leaves out more of the cells' far corners (175 ->
+        # 113 candidates on the 3D lattice, 31 -> 25 in 2D) for 2.6x the rows. 1 keeps rows of whole
+        # cells, the default: on the CPU the per-row cost outweighs the candidates saved.
+        if row_split is None:
+            whole = self.x_bins == 1 or scene.numerics.search == "cell-loop" or not self.device.is_cuda
+            row_split = 1 if whole else ROW_SPLIT
+        self.row_split = int(row_split)
+        if self.row_split < 1:
+            raise ValueError(f"row_split must be >= 1, got {self.row_split}")
+        self.row_dims = [dims[1] * self.row_split, dims[2] * (self.row_split if d == 3 else 1)]
+        self.bin_cells = dims[0] * self.row_dims[0] * self.row_dims[1]
+        self.bin_count = self.bin_cells * self.x_bins
         # Neighbour lists (Solver.set_neighbor_list): each fluid particle's neighbours within re,
         # room for 1.6x the lattice's count (12 in 2D, 32 in 3D for re = 2.1 l0), in whole 8s.
         self.list_capacity = 8 * math.ceil(1.6 * lattice_sites_within(d, self.re / l0) / 8)
@@ -163,7 +179,7 @@ class Model:
             raise SceneError("particle_spacing", f"{total:,} particles exceed the int32 index range of the grid sort")
         if self.bin_count >= 2**31 - 1:
             raise SceneError("particle_spacing",
-                             f"{self.cell_count:,} grid cells x {self.x_bins} slabs exceed the int32 key range")
+                             f"{self.bin_count:,} bins of the grid sort exceed the int32 key range")
         need = total * (BYTES_PER_PARTICLE + 4 * (self.list_capacity + 1)) + (self.bin_count + 1) * BYTES_PER_CELL
         have = _free_memory(self.device)
         if need > have:

@@ -66,6 +66,8 @@ class Simulation:
         particles: Initial particles to use instead of the scene's lattice (fluid first).
         x_bins: Slabs per cell along x in the dense grid (default 4; 1 reads every particle of the
             3^d cubes, the seed's stencil, as the search benchmark compares).
+        row_split: Rows per cell across y (and z) in the dense grid (default 2 on CUDA with slabs;
+            1 on the CPU, with ``x_bins = 1`` and for the cell loop, which walk whole cells).
         workers: CPU device only: threads that share each neighbour pass (default: the cores
             this process may use; results do not depend on it).
         neighbor_list: Record neighbour lists in the density pass for the passes after it, in the
@@ -81,9 +83,11 @@ class Simulation:
     def __init__(self, scene: Scene | str | Path | None = None, device: str | None = None,
                  grid: str | None = None, search: str | None = None, use_graph: bool | None = None,
                  particles: Particles | None = None, x_bins: int | None = None,
-                 workers: int | None = None, neighbor_list: bool | None = None):
+                 workers: int | None = None, neighbor_list: bool | None = None, row_split: int | None = None):
         self.scene = resolve_scene(scene)
-        self.model = Model(self.scene, device, particles=particles, x_bins=x_bins)
+        if row_split is None and (search or self.scene.numerics.search) == "cell-loop":
+            row_split = 1
+        self.model = Model(self.scene, device, particles=particles, x_bins=x_bins, row_split=row_split)
         self.solver = Solver(self.model, grid=grid, search=search, workers=workers,
                              neighbor_list=neighbor_list)
         self.device = self.model.device
@@ -116,10 +120,10 @@ class Simulation:
         return self.model.particle_count
 
     # -- stepping ------------------------------------------------------------------------
-    def set_neighbor_list(self, on: bool) -> None:
-        """Neighbour lists on or off (see :meth:`Solver.set_neighbor_list`); the captured step, if
-        any, is captured again at the next step."""
-        self.solver.set_neighbor_list(on)
+    def set_neighbor_list(self, on: bool, layout: str | None = None) -> None:
+        """Neighbour lists on or off, and their layout (see :meth:`Solver.set_neighbor_list`); the
+        captured step, if any, is captured again at the next step."""
+        self.solver.set_neighbor_list(on, layout)
         self._graphs = None
 
     def set_particle_lanes(self, lanes: int) -> None:

@@ -115,6 +115,12 @@ class Solver:
         g.inv_cell = 1.0 / model.cell_size
         g.dims = wp.vec3i(*model.grid_dims)
         g.x_bins = model.x_bins
+        if model.row_split > 1 and self.search == "cell-loop":
+            raise ValueError("the cell loop walks whole cells: it needs row_split = 1")
+        g.row_dims = wp.vec2i(*model.row_dims)
+        split_yz = (float(model.row_split), float(model.row_split if model.dimension == 3 else 1))
+        g.row_scale = wp.vec2(*split_yz)
+        g.row_width = wp.vec2(1.0 / split_yz[0], 1.0 / split_yz[1])
         g.clip = 1 if model.x_bins > 1 else 0
         g.in_cell_order = 0
         # Cell loop: one thread per cube on the CPU; on a GPU a group of lanes per cube, about as
@@ -133,7 +139,7 @@ class Solver:
         self.set_neighbor_list(True if neighbor_list is None else neighbor_list)
         self.set_particle_lanes(1)
 
-    def set_neighbor_list(self, on: bool) -> None:
+    def set_neighbor_list(self, on: bool, layout: str | None = None) -> None:
         """Record neighbour lists in the density pass (default on) for the dense particle loop.
 
         The density pass sums over the grid's stencil at r* as usual and lists, for each fluid
@@ -145,8 +151,15 @@ class Solver:
         reads the grid instead, so nothing is ever dropped. Binning also marks the cells that hold
         fluid, and the density pass leaves out the walls with no such cell among their 3^d (n = 0,
         P = 0: no fluid particle can read their pressure). Other grids and loops ignore the setting.
+
+        ``layout``: ``"slot-major"`` (entry k of every particle together: a warp's 32 threads read
+        32 consecutive entries; the default on a GPU) or ``"particle-major"`` (each particle's list
+        contiguous; the default on the CPU). The layout changes no result.
         """
         g, dev, m = self.neighbor_grid, self.model.device, self.model
+        layout = layout or ("slot-major" if dev.is_cuda else "particle-major")
+        if layout not in ("slot-major", "particle-major"):
+            raise ValueError(f"list layout must be 'slot-major' or 'particle-major', got {layout!r}")
         on = bool(on) and self.reorder and self.search == "particle-loop"
         if on and g.particle_lanes > 1:
             raise ValueError("neighbour lists and several lanes per particle exclude each other")
@@ -155,9 +168,8 @@ class Solver:
         g.list_capacity = cap
         g.list_index = wp.zeros(max(1, n * cap), dtype=wp.int32, device=dev)
         g.list_count = wp.zeros(n if on else 1, dtype=wp.int32, device=dev)
-        # Slot-major on a GPU (a warp's 32 threads read 32 consecutive entries); on the CPU each
-        # particle's list is contiguous.
-        g.list_stride_i, g.list_stride_k = (1, n) if dev.is_cuda else (cap, 1)
+        g.list_stride_i, g.list_stride_k = (1, n) if layout == "slot-major" else (cap, 1)
+        self.list_layout = layout
         g.wall_skip = 1 if on else 0
         g.cell_fluid = wp.zeros(m.cell_count if on else 1, dtype=wp.int32, device=dev)
         self.neighbor_list = on
@@ -310,10 +322,12 @@ class Solver:
         if self.search == "all-pairs":
             return
         if self.grid == "dense":
-            self._call(lambda: wp.utils.radix_sort_pairs(self.cell_key, self.sorted_index, n))
+            # Only the bits a key can have (bins and the sentinel): fewer radix passes.
+            end_bit = max(1, int(m.bin_count).bit_length())
+            self._call(lambda: wp.utils.radix_sort_pairs(self.cell_key, self.sorted_index, n, 0, end_bit))
             if m.device.is_cuda:  # one thread per cell, a binary search each
-                self._launch(grid_kernels.bin_bounds, m.cell_count,
-                             inputs=[self.cell_key, n, m.x_bins, m.cell_count], outputs=[self.bin_start])
+                self._launch(grid_kernels.bin_bounds, m.bin_cells,
+                             inputs=[self.cell_key, n, m.x_bins, m.bin_cells], outputs=[self.bin_start])
             else:  # one walk over the sorted keys
                 self._launch(grid_kernels.bin_bounds_serial, 1,
                              inputs=[self.cell_key, n, m.bin_count], outputs=[self.bin_start])

@@ -21,11 +21,12 @@ def scene_3d(**physics):
     return small_scene("dam_break_3d", particle_spacing=0.025, **({"physics": physics} if physics else {}))
 
 
-def run(scene, device, steps, lists, capacity=None):
+def run(scene, device, steps, lists, capacity=None, layout=None):
     sim = mpswarp.Simulation(scene, device=device, neighbor_list=lists)
     if capacity is not None:
         sim.model.list_capacity = capacity
-        sim.set_neighbor_list(lists)
+    if capacity is not None or layout is not None:
+        sim.set_neighbor_list(lists, layout)
     sim.step(steps)
     return sim
 
@@ -56,7 +57,7 @@ def test_lists_give_the_grid_loops_sums_bit_for_bit(case, device):
 def list_of(sim, i):
     g = sim.solver.neighbor_grid
     count, index = g.list_count.numpy()[i], g.list_index.numpy()
-    if sim.device.is_cuda:  # slot-major
+    if sim.solver.list_layout == "slot-major":
         return index[i + sim.particle_count * np.arange(count)]
     return index[i * g.list_capacity: i * g.list_capacity + count]
 
@@ -78,12 +79,24 @@ def assert_lists_hold(sim, x, radius, kinds_kept):
         np.testing.assert_array_equal(got[sure[got]], want)
 
 
-def test_lists_hold_exactly_the_neighbours_within_re(device):
+@pytest.mark.parametrize("layout", ["slot-major", "particle-major"])
+def test_lists_hold_exactly_the_neighbours_within_re(layout, device):
     """After a step, a fluid slot's list is every present particle within re of it at the
-    temporary positions r* (what density, P_min and the gradient sum over), in slot order.
-    Walls hold no list."""
-    sim = run(scene_3d(), device, 5, True)
+    temporary positions r* (what density, P_min and the gradient sum over), in slot order, in
+    either layout. Walls hold no list."""
+    sim = run(scene_3d(), device, 5, True, layout=layout)
+    assert sim.solver.list_layout == layout
     assert_lists_hold(sim, sim.solver.x_star.numpy().astype(np.float64), sim.model.re, [FLUID, WALL, DUMMY])
+
+
+def test_the_list_layout_changes_no_result(device):
+    """Slot-major and particle-major lists give the same run bit for bit; a layout that does
+    not exist is refused by name."""
+    scene = scene_2d()
+    assert_same_run(run(scene, device, 20, True, layout="slot-major"),
+                    run(scene, device, 20, True, layout="particle-major"))
+    with pytest.raises(ValueError, match="layout must be"):
+        mpswarp.Simulation(scene, device=device).set_neighbor_list(True, "cell-major")
 
 
 def test_walls_with_no_fluid_in_their_cells_are_skipped(device):

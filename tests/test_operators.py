@@ -14,7 +14,10 @@ import mpswarp
 from mpswarp.kernels.passes import CollisionData, DensityData, GradientData, PminData, PredictData
 from mpswarp.particles import DUMMY, FLUID, WALL, Particles
 
-CONFIGS = [("dense", "particle-loop"), ("dense", "cell-loop"), ("hash", "particle-loop"), ("dense", "all-pairs")]
+# "dense:rows2": the dense grid sorted by half-cell rows across y and z (CUDA's default, here on
+# every device).
+CONFIGS = [("dense", "particle-loop"), ("dense:rows2", "particle-loop"), ("dense", "cell-loop"),
+           ("hash", "particle-loop"), ("dense", "all-pairs")]
 
 
 def random_particles(dim, l0, n_side, seed):
@@ -32,6 +35,8 @@ def random_particles(dim, l0, n_side, seed):
 
 
 def make_solver(dim, grid, search, device, gradient="symmetric", seed=1):
+    grid, _, rows = grid.partition(":rows")
+    row_split = int(rows) if rows else (1 if search == "cell-loop" else None)
     l0 = 0.01
     n_side = 24 if dim == 2 else 9
     size = [n_side * l0] * dim
@@ -45,7 +50,8 @@ def make_solver(dim, grid, search, device, gradient="symmetric", seed=1):
         fluid=[mpswarp.FluidBlock(min=[0.0] * dim, max=size)],
     )
     pos, vel, kinds = random_particles(dim, l0, n_side, seed)
-    model = mpswarp.Model(scene, device=device, particles=Particles(pos.astype(np.float32), vel.astype(np.float32), kinds))
+    model = mpswarp.Model(scene, device=device, particles=Particles(pos.astype(np.float32), vel.astype(np.float32), kinds),
+                          row_split=row_split)
     return mpswarp.Solver(model), pos.astype(np.float32).astype(np.float64), vel.astype(np.float32).astype(np.float64), kinds
 
 

@@ -28,14 +28,27 @@ def positions_after(scene, steps, device, clip=None, **kwargs):
     return sim.particle_positions()
 
 
+@pytest.mark.parametrize("row_split", [1, 2])
 @pytest.mark.parametrize("name", ["dam_break_2d", "dam_break_3d"])
-def test_clipped_stencil_skips_only_particles_beyond_reach(name, device):
+def test_clipped_stencil_skips_only_particles_beyond_reach(name, row_split, device):
     """Clipping the rows to reach drops only candidates that contribute nothing, so the run is
-    bit for bit the one that reads every particle of the 3^d cubes in the same order."""
+    bit for bit the one that reads every particle of the 3^d cubes in the same order (rows of
+    whole cells, or of half cells across y and z)."""
     scene = scene_3d() if name == "dam_break_3d" else small_scene(particle_spacing=0.146 / 16)
-    clipped = positions_after(scene, 40, device, clip=1)
-    whole = positions_after(scene, 40, device, clip=0)
+    clipped = positions_after(scene, 40, device, clip=1, row_split=row_split)
+    whole = positions_after(scene, 40, device, clip=0, row_split=row_split)
     assert np.array_equal(clipped, whole)
+
+
+def test_split_rows_change_only_the_summation_order(device):
+    """Sorting by half-cell rows across y and z reorders each sum, and nothing else: after 40
+    steps the run agrees with the whole-cell rows to float32 rounding."""
+    scene = scene_3d()
+    split = positions_after(scene, 40, device, row_split=2)
+    whole = positions_after(scene, 40, device, row_split=1)
+    assert np.abs(split - whole).max() < 1e-4 * scene.l0
+    with pytest.raises(ValueError, match="cell loop walks whole cells"):
+        mpswarp.Simulation(scene, device=device, search="cell-loop", row_split=2)
 
 
 def test_x_slabs_change_only_the_summation_order(device):
