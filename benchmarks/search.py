@@ -74,7 +74,7 @@ def measure(name, resolution, search, grid, device, graph, steps, repeats) -> di
 def plan(device: str, quick: bool):
     cuda = device.startswith("cuda")
     if cuda:
-        res2 = [20, 32, 64, 128, 256]
+        res2 = [20, 64, 256]
         res3 = [0.02, 0.01, 0.005, 0.0025]
         pairs_max = 60_000
     else:

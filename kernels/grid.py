@@ -141,6 +141,7 @@ def permute_to_cells(
     u: wp.array[wp.vec3],
     kind: wp.array[wp.int32],
     ids: wp.array[wp.int32],
+    first: int,
     x_sorted: wp.array[wp.vec3],
     u_sorted: wp.array[wp.vec3],
     kind_sorted: wp.array[wp.int32],
@@ -156,8 +157,9 @@ def permute_to_cells(
 
     Particles that no pass moves (walls, dummies, retired) are written into the step's other
     position and velocity buffers too (at rest), since their slots change with every sort.
+    Thread t fills slot first + t.
     """
-    k = wp.tid()
+    k = first + wp.tid()
     src = order[k]
     xk = x[src]
     kk = kind[src]

@@ -265,11 +265,11 @@ class Solver:
         kind, ids = state_out.particle_kind, state_out.particle_id
         if self.reorder:
             x, u = self.x_sorted, self.u_sorted
-            self._launch(grid_kernels.permute_to_cells, m.particle_count,
-                      inputs=[self.sorted_index, state_in.particle_x, state_in.particle_u,
-                              state_in.particle_kind, state_in.particle_id],
-                      outputs=[x, u, kind, ids, self.x_star, x_corr, state_out.particle_x,
-                               self.u_star, u_corr, state_out.particle_u])
+            outputs = [x, u, kind, ids, self.x_star, x_corr, state_out.particle_x, self.u_star, u_corr,
+                       state_out.particle_u]
+            self._launch_ranges(grid_kernels.permute_to_cells, m.particle_count, lambda w, first: (
+                [self.sorted_index, state_in.particle_x, state_in.particle_u, state_in.particle_kind,
+                 state_in.particle_id, first], outputs))
         else:
             x, u = state_in.particle_x, state_in.particle_u
             self._call(lambda: (wp.copy(kind, state_in.particle_kind), wp.copy(ids, state_in.particle_id)))
@@ -318,7 +318,7 @@ class Solver:
         ids = self.identity if ids is None else ids
         self._launch(grid_kernels.bin_particles, n,
                      inputs=[x, m.constants, self.neighbor_grid, m.bin_count, ids],
-                  outputs=[kind, self.cell_key, self.sorted_index, self.status])
+                     outputs=[kind, self.cell_key, self.sorted_index, self.status])
         if self.search == "all-pairs":
             return
         if self.grid == "dense":
@@ -376,13 +376,36 @@ class Solver:
                                       inputs=[*inputs, first, stride], record_cmd=True))
         if flags is not None:
             data.status = flags
+        self._call(self._run_together(launches))
+
+    def _launch_ranges(self, kernel, dim: int, args) -> None:
+        """Launch a kernel whose thread t handles item first + t: on the CPU split into one
+        contiguous range per worker; ``args(worker, first)`` gives (inputs, outputs). (Binning is
+        not split: at 9k particles the second range starts too late to gain anything.)"""
+        workers = self.workers
+        if workers == 1 or dim < 2 * workers:
+            self._launch(kernel, dim, *args(0, 0))
+            return
+        bounds = [dim * w // workers for w in range(workers + 1)]
+        launches = []
+        for w in range(workers):
+            inputs, outputs = args(w, bounds[w])
+            launches.append(wp.launch(kernel, dim=bounds[w + 1] - bounds[w], device=self.model.device,
+                                      inputs=inputs, outputs=list(outputs), record_cmd=True))
+        self._call(self._run_together(launches))
+
+    def _run_together(self, launches):
+        """A call that runs packed CPU launches at once: the first on this thread (a launch releases
+        Python's lock too), the others on the worker pool."""
         pool = self._pool
 
-        def run_all():
-            for job in [pool.submit(cmd.launch) for cmd in launches]:
+        def run():
+            jobs = [pool.submit(cmd.launch) for cmd in launches[1:]]
+            launches[0].launch()
+            for job in jobs:
                 job.result()
 
-        self._call(run_all)
+        return run
 
     # -- diagnostics ---------------------------------------------------------------------
     def count_neighbors(self, x: wp.array) -> np.ndarray:
