@@ -11,8 +11,8 @@
 
 Both run in the same process on the same device; the ratio is what to quote. Also reports the
 real-time factor (simulated seconds per wall second) of dam_break_3d at l0 = 0.01 and 0.005 m, at
-the scene's time step and at twice it (c dt / l0 = 0.8), each next to its surge-front error
-against Martin & Moyce's experiment.
+c dt / l0 = 0.4 and 0.8 (the scene's), each next to its surge-front error against Martin &
+Moyce's experiment, and a 3D still tank's floor pressure at both.
 
     python3 benchmarks/gpu_step.py --device cuda:0 [--l0 0.0029]
 """
@@ -161,7 +161,7 @@ def main():
               "ms/step | real-time factor | front RMS / a | front max / a |",
               "|---:|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|"]
     for l0 in args.rtf_l0:
-        for courant in (base_scene.numerics.courant_sound, 0.8):
+        for courant in (0.4, 0.8):
             scene = dataclasses.replace(base_scene, particle_spacing=l0,
                                         numerics=dataclasses.replace(base_scene.numerics, courant_sound=courant))
             sim = mpswarp.Simulation(scene, device=dev)

@@ -21,7 +21,7 @@ from .scene import VELOCITY_COURANT_LIMIT, Scene
 BYTES_PER_PARTICLE = 2 * (12 + 12 + 4 + 4 + 4 + 4) + (6 * 12 + 4 + 4) + 4 + 4 + 16 + 16
 BYTES_PER_CELL = 4  # per bin of the sort (a slab of a row of a cell)
 X_BINS = 4  # slabs per cell: 0.575 l0 wide for re = 2.1 l0
-ROW_SPLIT = 1  # rows per cell across y and z on CUDA (benchmarks/gpu_step.py compares 1 and 2)
+ROW_SPLIT = 2  # rows per cell across y and z on CUDA (benchmarks/gpu_step.py compares 1 and 2)
 
 
 def lattice_sites_within(dimension: int, radius: float) -> int:
@@ -139,8 +139,9 @@ class Model:
             raise ValueError(f"x_bins must be >= 1, got {self.x_bins}")
         # Rows per cell across y (and z) in the sort key: with 2 a pass reads the stencil as rows of
         # half cells, each clipped to reach, which leaves out more of the cells' far corners (175 ->
-        # 113 candidates on the 3D lattice, 31 -> 25 in 2D) for 2.6x the rows. 1 keeps rows of whole
-        # cells, the default: on the CPU the per-row cost outweighs the candidates saved.
+        # 113 candidates on the 3D lattice, 31 -> 25 in 2D) for 2.6x the rows: CUDA's default (on
+        # an H100 9 % faster at 1.6M fluid, 25 % at 25k). 1 keeps rows of whole cells: the CPU's
+        # default, where the per-row cost outweighs the candidates saved.
         if row_split is None:
             whole = self.x_bins == 1 or scene.numerics.search == "cell-loop" or not self.device.is_cuda
             row_split = 1 if whole else ROW_SPLIT
