@@ -167,20 +167,21 @@ def main():
             sim = mpswarp.Simulation(scene, device=dev)
             err = validation.front_errors(validation.surge_front_history(sim, t_ref, width), z_ref)
             # the default (lists, one thread per particle); at the scene's dt also the grid in every
-            # pass, with one thread per particle and with one thread per row of cells per particle
-            # the default (lists, one thread per particle); at the scene's dt also the grid in every
             # pass, with one thread per particle and with one thread per row of cells per particle,
-            # and the other row split
+            # and the other row split. Every row is timed from the same flow state, the end of the
+            # front history (t* = 2.8): a step costs more once the column has spread.
+            t_flow = sim.time
             variants = [(True, 1, None)]
             if courant == base_scene.numerics.courant_sound:
                 variants += [(False, 1, None), (False, 3 ** (sim.model.dimension - 1), None), (True, 1, other_split)]
             for lists, lanes, row_split in variants:
-                run = sim if row_split is None else mpswarp.Simulation(scene, device=dev, row_split=row_split)
-                run.set_particle_lanes(1)
-                run.set_neighbor_list(lists)
-                run.set_particle_lanes(lanes)
+                run = sim
+                if (lists, lanes, row_split) != (True, 1, None):
+                    run = mpswarp.Simulation(scene, device=dev, row_split=row_split, neighbor_list=lists)
+                    run.set_particle_lanes(lanes)
+                    run.advance_to(t_flow)
                 t = seconds_per_step(run, 100, 5)
-                front = f"{err.rms:.3f} | {err.max:.3f}" if run is sim and lists else "same* | same*"
+                front = f"{err.rms:.3f} | {err.max:.3f}" if run is sim else "same* | same*"
                 lines.append(f"| {l0} | {run.particle_count:,} | {run.fluid_count:,} | {courant:g} | "
                              f"{'yes' if lists else 'no'} | {lanes} | {run.model.row_split} | {run.dt:.3g} | "
                              f"{t * 1e3:.3f} | {run.dt / t:.2f} | {front} |")
