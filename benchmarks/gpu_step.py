@@ -58,8 +58,7 @@ def sort_ms(sim, repeats=20):
     times = []
     for _ in range(repeats):
         wp.record_event(start)
-        wp.utils.radix_sort_pairs(solver.cell_key, solver.sorted_index, sim.particle_count, 0,
-                                  int(sim.model.bin_count).bit_length())
+        solver.sort_keys()
         wp.record_event(end)
         wp.synchronize_event(end)
         times.append(wp.get_event_elapsed_time(start, end))

@@ -92,14 +92,18 @@ class Model:
         cell_size: Neighbour cell side re + 0.2 l0 [m].
         grid_dims: Cells per axis (1 along z in 2D).
         x_bins: Slabs per cell along x in the dense grid's sort (1: whole cells, the seed's stencil).
-        row_split: Rows per cell across y (and z in 3D) in the dense grid's sort (1: whole cells).
+        row_split: Rows per cell across y (and z in 3D) in the dense grid's sort (1: whole cells);
+            its default depends on ``search`` (the scene's unless given): the cell loop walks
+            whole cells.
+        row_split_yz: The split across y and across z (1 along z in 2D).
         row_dims: Rows of the sort across y and z (``grid_dims`` times the split; 1 along z in 2D).
         bin_count: Bins of the sort: rows x cells along x x slabs.
         constants: The :class:`Constants` struct the kernels receive.
     """
 
     def __init__(self, scene: Scene, device: str | wp.context.Device | None = None,
-                 particles: Particles | None = None, x_bins: int | None = None, row_split: int | None = None):
+                 particles: Particles | None = None, x_bins: int | None = None, row_split: int | None = None,
+                 search: str | None = None):
         scene.validate()
         if scene.time_step_adaptation:
             # Here, not in validate(): listing or loading a scene is not running it.
@@ -143,12 +147,13 @@ class Model:
         # an H100 the step is 9 % faster at 1.6M fluid). 1 keeps rows of whole cells: the CPU's
         # default, where the per-row cost outweighs the candidates saved.
         if row_split is None:
-            whole = self.x_bins == 1 or scene.numerics.search == "cell-loop" or not self.device.is_cuda
+            whole = self.x_bins == 1 or (search or scene.numerics.search) == "cell-loop" or not self.device.is_cuda
             row_split = 1 if whole else ROW_SPLIT
         self.row_split = int(row_split)
         if self.row_split < 1:
             raise ValueError(f"row_split must be >= 1, got {self.row_split}")
-        self.row_dims = [dims[1] * self.row_split, dims[2] * (self.row_split if d == 3 else 1)]
+        self.row_split_yz = (self.row_split, self.row_split if d == 3 else 1)
+        self.row_dims = [dims[1] * self.row_split_yz[0], dims[2] * self.row_split_yz[1]]
         self.bin_cells = dims[0] * self.row_dims[0] * self.row_dims[1]
         self.bin_count = self.bin_cells * self.x_bins
         # Neighbour lists (Solver.set_neighbor_list): each fluid particle's neighbours within re,

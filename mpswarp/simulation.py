@@ -85,9 +85,8 @@ class Simulation:
                  particles: Particles | None = None, x_bins: int | None = None,
                  workers: int | None = None, neighbor_list: bool | None = None, row_split: int | None = None):
         self.scene = resolve_scene(scene)
-        if row_split is None and (search or self.scene.numerics.search) == "cell-loop":
-            row_split = 1
-        self.model = Model(self.scene, device, particles=particles, x_bins=x_bins, row_split=row_split)
+        self.model = Model(self.scene, device, particles=particles, x_bins=x_bins, row_split=row_split,
+                           search=search)
         self.solver = Solver(self.model, grid=grid, search=search, workers=workers,
                              neighbor_list=neighbor_list)
         self.device = self.model.device

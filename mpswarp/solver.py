@@ -118,9 +118,8 @@ class Solver:
         if model.row_split > 1 and self.search == "cell-loop":
             raise ValueError("the cell loop walks whole cells: it needs row_split = 1")
         g.row_dims = wp.vec2i(*model.row_dims)
-        split_yz = (float(model.row_split), float(model.row_split if model.dimension == 3 else 1))
-        g.row_scale = wp.vec2(*split_yz)
-        g.row_width = wp.vec2(1.0 / split_yz[0], 1.0 / split_yz[1])
+        g.row_scale = wp.vec2(*[float(k) for k in model.row_split_yz])
+        g.row_width = wp.vec2(*[1.0 / k for k in model.row_split_yz])
         g.clip = 1 if model.x_bins > 1 else 0
         g.in_cell_order = 0
         # Cell loop: one thread per cube on the CPU; on a GPU a group of lanes per cube, about as
@@ -267,7 +266,7 @@ class Solver:
             x, u = self.x_sorted, self.u_sorted
             outputs = [x, u, kind, ids, self.x_star, x_corr, state_out.particle_x, self.u_star, u_corr,
                        state_out.particle_u]
-            self._launch_ranges(grid_kernels.permute_to_cells, m.particle_count, lambda w, first: (
+            self._launch_ranges(grid_kernels.permute_to_cells, m.particle_count, lambda w, first, stride: (
                 [self.sorted_index, state_in.particle_x, state_in.particle_u, state_in.particle_kind,
                  state_in.particle_id, first], outputs))
         else:
@@ -322,9 +321,7 @@ class Solver:
         if self.search == "all-pairs":
             return
         if self.grid == "dense":
-            # Only the bits a key can have (bins and the sentinel): fewer radix passes.
-            end_bit = max(1, int(m.bin_count).bit_length())
-            self._call(lambda: wp.utils.radix_sort_pairs(self.cell_key, self.sorted_index, n, 0, end_bit))
+            self._call(self.sort_keys)
             if m.device.is_cuda:  # one thread per cell, a binary search each
                 self._launch(grid_kernels.bin_bounds, m.bin_cells,
                              inputs=[self.cell_key, n, m.x_bins, m.bin_cells], outputs=[self.bin_start])
@@ -333,6 +330,12 @@ class Solver:
                              inputs=[self.cell_key, n, m.bin_count], outputs=[self.bin_start])
         else:
             self._call(lambda: self.hash_grid.build(x, m.cell_size))
+
+    def sort_keys(self) -> None:
+        """Radix-sort the slots by their binned keys (dense grid), over only the bits a key can
+        have (bins and the sentinel): fewer radix passes."""
+        end_bit = max(1, int(self.model.bin_count).bit_length())
+        wp.utils.radix_sort_pairs(self.cell_key, self.sorted_index, self.model.particle_count, 0, end_bit)
 
     def gather(self, name: str, x: wp.array, data, kind: wp.array | None = None, cell_order: bool = False) -> None:
         """Launch neighbour pass ``name`` over positions x (a grid for x must have been built).
@@ -353,44 +356,41 @@ class Solver:
             self._run(self.kernels[name], dim, [g, x, kind, m.constants, data])
 
     def _run(self, kernel, dim: int, inputs: list) -> None:
-        """Launch a pass kernel, split over the worker threads on the CPU."""
-        m = self.model
+        """Launch a pass kernel (threads numbered first + t * stride), split over the worker
+        threads on the CPU: contiguous ranges of particles, or every workers-th cube for the cell
+        loop (cubes hold their particles unevenly). Each worker raises its flags in its own status
+        array (see read_status)."""
         data = inputs[-1]
+        flags = getattr(data, "status", None)
+
+        def args(w, first, stride):
+            if flags is not None:
+                data.status = self.worker_status[w]
+            return [*inputs, first, stride], ()
+
+        self._launch_ranges(kernel, dim, args, strided=self.search == "cell-loop", block_dim=self.block_dim)
+        if flags is not None:
+            data.status = flags
+
+    def _launch_ranges(self, kernel, dim: int, args, strided: bool = False, block_dim: int = 256) -> None:
+        """Launch a kernel whose thread t handles item first + t * stride, split on the CPU into one
+        range per worker: contiguous (stride 1), or with ``strided`` every workers-th item.
+        ``args(worker, first, stride)`` gives (inputs, outputs) and is called just before that
+        worker's launch is packed. (Binning is not split: at 9k particles the second range starts
+        too late to gain anything.)"""
         workers = self.workers
         if workers == 1 or dim < 2 * workers:
-            self._launch(kernel, dim, inputs=[*inputs, 0, 1], block_dim=self.block_dim)
+            self._launch(kernel, dim, *args(0, 0, 1), block_dim=block_dim)
             return
-        # CPU: each launch packed here, run on a worker thread: contiguous ranges of particles,
-        # or every workers-th cube (cubes hold their particles unevenly).
-        if self.search == "cell-loop":
+        if strided:
             ranges = [(w, workers, len(range(w, dim, workers))) for w in range(workers)]
         else:
             bounds = [dim * w // workers for w in range(workers + 1)]
             ranges = [(bounds[w], 1, bounds[w + 1] - bounds[w]) for w in range(workers)]
-        flags = getattr(data, "status", None)
         launches = []
         for w, (first, stride, count) in enumerate(ranges):
-            if flags is not None:
-                data.status = self.worker_status[w]
-            launches.append(wp.launch(kernel, dim=count, device=m.device,
-                                      inputs=[*inputs, first, stride], record_cmd=True))
-        if flags is not None:
-            data.status = flags
-        self._call(self._run_together(launches))
-
-    def _launch_ranges(self, kernel, dim: int, args) -> None:
-        """Launch a kernel whose thread t handles item first + t: on the CPU split into one
-        contiguous range per worker; ``args(worker, first)`` gives (inputs, outputs). (Binning is
-        not split: at 9k particles the second range starts too late to gain anything.)"""
-        workers = self.workers
-        if workers == 1 or dim < 2 * workers:
-            self._launch(kernel, dim, *args(0, 0))
-            return
-        bounds = [dim * w // workers for w in range(workers + 1)]
-        launches = []
-        for w in range(workers):
-            inputs, outputs = args(w, bounds[w])
-            launches.append(wp.launch(kernel, dim=bounds[w + 1] - bounds[w], device=self.model.device,
+            inputs, outputs = args(w, first, stride)
+            launches.append(wp.launch(kernel, dim=count, device=self.model.device,
                                       inputs=inputs, outputs=list(outputs), record_cmd=True))
         self._call(self._run_together(launches))
 

@@ -36,7 +36,7 @@ def random_particles(dim, l0, n_side, seed):
 
 def make_solver(dim, grid, search, device, gradient="symmetric", seed=1):
     grid, _, rows = grid.partition(":rows")
-    row_split = int(rows) if rows else (1 if search == "cell-loop" else None)
+    row_split = int(rows) if rows else None
     l0 = 0.01
     n_side = 24 if dim == 2 else 9
     size = [n_side * l0] * dim
