@@ -6,6 +6,7 @@
   flags read once per frame; also with the other row split across y and z (whole or half
   cells), 8 slabs per cell, the other list layout, 128 threads per block, without the lists
   (every pass reads the grid) and with whole cubes (x_bins = 1, the seed's stencil, no lists);
+  from rest, and production, no lists and baseline again in mid-flow;
 - baseline: wp.HashGrid queries in original particle order, one thread per particle, kernels
   launched one by one (no graph).
 
@@ -48,6 +49,14 @@ def breakdown(sim, steps=10):
     for r in results:
         per[r.name.split("(")[0][:60]] += r.elapsed / steps
     return sorted(per.items(), key=lambda kv: -kv[1])
+
+
+def kernel_table(title, rows, sort):
+    """Markdown lines of a per-kernel breakdown and the sort's time beside it."""
+    total = sum(v for _, v in rows)
+    lines = [title, "", "| kernel | ms | share |", "|---|---:|---:|"]
+    lines += [f"| {k} | {v:.3f} | {100 * v / total:.1f} % |" for k, v in rows]
+    return lines + [f"| total | {total:.3f} | |", "", f"Not in that timing: the radix sort (CUB), {sort:.3f} ms.", ""]
 
 
 def sort_ms(sim, repeats=20):
@@ -93,6 +102,8 @@ def main():
     ap.add_argument("--rtf-l0", type=float, nargs="+", default=[0.01, 0.005],
                     help="spacings of the real-time-factor table [m] (the first also gets a breakdown)")
     ap.add_argument("--steps", type=int, default=50)
+    ap.add_argument("--flow-time", type=float, default=0.3,
+                    help="simulated time of the mid-flow timing of the large dam_break_3d [s]")
     args = ap.parse_args()
     wp.config.log_level = wp.LOG_WARNING
     dev = wp.get_device(args.device)
@@ -137,17 +148,36 @@ def main():
 
     out = RESULTS / f"gpu_step_{dev.alias.replace(':', '')}.md"
     write(out, lines)  # after every table: a run cut short keeps what it measured
+
+    # The same size in mid-flow: the table above starts from rest (the column still standing),
+    # and a step costs more once the column has collapsed and spread.
+    flow_rows = []
+    in_flow = ("production", "production without lists", "baseline")
+    for label, kwargs, _ in [v for v in variants if v[0].split(" (")[0] in in_flow]:
+        sim = mpswarp.Simulation(scene, device=dev, **kwargs)
+        sim.advance_to(args.flow_time)
+        flow_rows.append((label, seconds_per_step(sim, 20, 5)))
+        if not kwargs:
+            flow_breakdown = breakdown(sim)
+            flow_sort = sort_ms(sim)
+        del sim
+    t_base = flow_rows[-1][1]
+    a = base_scene.fluid[0].max[0] - base_scene.fluid[0].min[0]
+    t_star = args.flow_time * (2.0 * base_scene.gravity_magnitude / a) ** 0.5
+    lines += [f"The same, timed in mid-flow: every variant advanced from rest to t = {args.flow_time:g} s "
+              f"(T* = t sqrt(2 g / a) = {t_star:.1f}, the collapsed column spreading along the floor) first:", "",
+              "| variant | ms/step | fluid particle-steps/s | ratio to baseline |", "|---|---:|---:|---:|"]
+    lines += [f"| {label} | {t * 1e3:.3f} | {n_fluid / t:.3g} | {t_base / t:.2f} |" for label, t in flow_rows]
+    lines += [""]
+    lines += kernel_table(f"Per-kernel GPU time of one un-captured production step in mid-flow (t = "
+                          f"{args.flow_time:g} s), l0 = {args.l0} m:", flow_breakdown, flow_sort)
+    write(out, lines)
     for l0, row_split in ((args.l0, None), (args.l0, other_split), (args.rtf_l0[0], None)):
         sim = mpswarp.Simulation(dataclasses.replace(base_scene, particle_spacing=l0), device=dev,
                                  row_split=row_split)
-        rows = breakdown(sim)
-        total = sum(v for _, v in rows)
-        lines += [f"Per-kernel GPU time of one un-captured {'production step' if row_split is None else f'step with {row_split} rows per cell'}, "
-                  f"l0 = {l0} m ({sim.particle_count:,} particles):", "",
-                  "| kernel | ms | share |", "|---|---:|---:|"]
-        lines += [f"| {k} | {v:.3f} | {100 * v / total:.1f} % |" for k, v in rows]
-        lines += [f"| total | {total:.3f} | |", "",
-                  f"Not in that timing: the radix sort (CUB), {sort_ms(sim):.3f} ms.", ""]
+        what = 'production step' if row_split is None else f'step with {row_split} rows per cell'
+        lines += kernel_table(f"Per-kernel GPU time of one un-captured {what} from rest, l0 = {l0} m "
+                              f"({sim.particle_count:,} particles):", breakdown(sim), sort_ms(sim))
         del sim
         write(out, lines)
 

@@ -76,39 +76,63 @@ def bin_particles(
     sorted_index[i] = i
 
 
+@wp.func
+def lower_bound(keys: wp.array[wp.int32], lo: int, hi: int, key: int) -> int:
+    """The first slot in [lo, hi) of the sorted keys whose key is >= key (hi if none)."""
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if keys[mid] < key:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
+@wp.kernel
+def row_bounds(
+    cell_key: wp.array[wp.int32],
+    count: int,
+    row_bins: int,
+    row_start: wp.array[wp.int32],
+):
+    """row_start[r] = first sorted slot of row r (a row's bins are one run of keys, row_bins
+    long), for r = 0..rows: the last is the first retired particle's (the sentinel key).
+
+    One thread per row, a binary search over all keys each: the first level of bin_bounds.
+    """
+    r = wp.tid()
+    row_start[r] = lower_bound(cell_key, 0, count, r * row_bins)
+
+
 @wp.kernel
 def bin_bounds(
     cell_key: wp.array[wp.int32],
-    count: int,
+    row_start: wp.array[wp.int32],
     x_bins: int,
+    cells_x: int,
     cells: int,
     bin_start: wp.array[wp.int32],
 ):
     """bin_start[b] = first sorted slot whose key is >= b, for every slab b of every cell.
 
-    One thread per cell: a binary search over the sorted keys finds the cell's first slot
-    (O(log N), however large the empty regions of the box, where a per-particle fill would walk
-    them serially), then a walk over the cell's own particles places its slabs' starts.
+    One thread per cell of a row: a binary search over only its row's particles (from
+    :func:`row_bounds`) finds the cell's first slot, then a walk over the cell's own particles
+    places its slabs' starts. Searching the row instead of all N keys takes ~8 steps instead
+    of ~22 at millions of particles, and O(log N) keeps the box's empty regions cheap, where a
+    per-particle fill would walk them serially.
     """
     cell = wp.tid()
+    r = cell // cells_x
+    hi = row_start[r + 1]
     first = cell * x_bins
-    lo = int(0)
-    hi = count
-    while lo < hi:
-        mid = (lo + hi) // 2
-        if cell_key[mid] < first:
-            lo = mid + 1
-        else:
-            hi = mid
+    lo = lower_bound(cell_key, row_start[r], hi, first)
     for s in range(x_bins):
-        while lo < count and cell_key[lo] < first + s:
+        while lo < hi and cell_key[lo] < first + s:
             lo += 1
         bin_start[first + s] = lo
     if cell == cells - 1:
         # the end of the last slab: every particle that is not retired (keys below the sentinel)
-        while lo < count and cell_key[lo] < cells * x_bins:
-            lo += 1
-        bin_start[cells * x_bins] = lo
+        bin_start[cells * x_bins] = row_start[r + 1]
 
 
 @wp.kernel
@@ -118,7 +142,8 @@ def bin_bounds_serial(
     bins: int,
     bin_start: wp.array[wp.int32],
 ):
-    """The same bin_start as :func:`bin_bounds`, by one thread walking the sorted keys once.
+    """The same bin_start as :func:`row_bounds` + :func:`bin_bounds`, by one thread walking the
+    sorted keys once.
 
     O(N + bins) in one pass: the CPU device's choice (one thread runs every kernel there, and a
     binary search per cell costs it more than this walk).

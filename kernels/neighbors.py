@@ -43,7 +43,7 @@ from .common import (
 GRIDS = ("dense", "hash", "all-pairs")
 SEARCHES = ("particle-loop", "cell-loop")
 
-_MODULE_OPTIONS = {"enable_backward": False}
+_MODULE_OPTIONS = {"enable_backward": False, "optimization_level": 3}
 
 
 @wp.struct
@@ -463,11 +463,12 @@ def _make_record_kernel(spec, module):
 
     A fluid particle sums exactly as the grid loop does (same candidates, same test, same
     order) and lists the j it summed, up to the capacity (its count is the true number: above
-    capacity the passes after it read the grid). A wall reads the grid, and with ``wall_skip``
-    only when a cell of its 3^d holds fluid: the others, whose pressure no fluid particle can
-    read, get the pass's initial value (density: n = 0, P = 0).
+    capacity the passes after it read the grid). A wall runs the same loop without listing,
+    and with ``wall_skip`` only when a cell of its 3^d holds fluid: the others, whose pressure no
+    fluid particle can read, get the pass's initial value (density: n = 0, P = 0). Walls and
+    fluid share one loop, not one each: in cell order a warp near a wall holds both, and two
+    loops would run one after the other there.
     """
-    process = _make_process(spec, "dense")
     pair, init, finish = spec.pair, spec.init, spec.finish
     targets, sources = spec.targets, spec.sources
     data_type = spec.data_type
@@ -481,34 +482,34 @@ def _make_record_kernel(spec, module):
         ki = kind[i]
         if in_mask(ki, targets):
             xi = x[i]
-            if ki != FLUID:
-                if g.wall_skip != 0 and not fluid_near(g, xi):
-                    finish(c, d, i, xi, init(c, d, i))
-                else:
-                    finish(c, d, i, xi, process(g, x, kind, c, d, i, 0, 1))
-            else:
-                acc = init(c, d, i)
-                q = (xi - g.origin) * g.inv_cell
-                rc = g.query_radius * g.inv_cell
-                rows = stencil_rows(g, q, rc)
-                base = i * g.list_stride_i
-                count = int(0)
-                for kz in range(rows[2], rows[3] + 1):
-                    for ky in range(rows[0], rows[1] + 1):
-                        span = row_slots(g, q, rc, ky, kz)
-                        for j in range(span[0], span[1]):
-                            if j != i:
-                                xij = x[j] - xi
-                                r2 = wp.dot(xij, xij)
-                                # visit's test, then visit's pair, and the j is listed
-                                if r2 < c.re2 and r2 > c.coincident2:
-                                    if in_mask(kind[j], sources):
+            acc = init(c, d, i)
+            listed = ki == FLUID
+            q = (xi - g.origin) * g.inv_cell
+            rc = g.query_radius * g.inv_cell
+            rows = stencil_rows(g, q, rc)
+            if not listed and g.wall_skip != 0:
+                if not fluid_near(g, xi):
+                    rows = wp.vec4i(0, -1, 0, -1)  # no row: n = init
+            base = i * g.list_stride_i
+            count = int(0)
+            for kz in range(rows[2], rows[3] + 1):
+                for ky in range(rows[0], rows[1] + 1):
+                    span = row_slots(g, q, rc, ky, kz)
+                    for j in range(span[0], span[1]):
+                        if j != i:
+                            xij = x[j] - xi
+                            r2 = wp.dot(xij, xij)
+                            # visit's test, then visit's pair, and (fluid i) the j is listed
+                            if r2 < c.re2 and r2 > c.coincident2:
+                                if in_mask(kind[j], sources):
+                                    if listed:
                                         if count < g.list_capacity:
                                             g.list_index[base + count * g.list_stride_k] = j
                                         count += 1
-                                        acc = pair(c, d, i, j, xij, r2, acc)
+                                    acc = pair(c, d, i, j, xij, r2, acc)
+            if listed:
                 g.list_count[i] = count
-                finish(c, d, i, xi, acc)
+            finish(c, d, i, xi, acc)
 
     return kernel
 

@@ -92,6 +92,8 @@ class Solver:
         self.cell_key = wp.zeros(2 * n, dtype=wp.int32, device=dev)
         self.sorted_index = wp.zeros(2 * n, dtype=wp.int32, device=dev)
         self.bin_start = wp.zeros(model.bin_count + 1, dtype=wp.int32, device=dev)
+        rows = model.row_dims[0] * model.row_dims[1]
+        self.row_start = wp.zeros(rows + 1 if dev.is_cuda else 1, dtype=wp.int32, device=dev)
         self.status = wp.array(_STATUS_INIT, dtype=wp.int32, device=dev)
         self._programs = {}  # CPU: recorded steps by (state_in, state_out, dt)
         self._recording = None
@@ -322,9 +324,14 @@ class Solver:
             return
         if self.grid == "dense":
             self._call(self.sort_keys)
-            if m.device.is_cuda:  # one thread per cell, a binary search each
+            if m.device.is_cuda:  # a binary search per row, then one per cell within its row
+                rows = m.row_dims[0] * m.row_dims[1]
+                cells_x = m.grid_dims[0]
+                self._launch(grid_kernels.row_bounds, rows + 1,
+                             inputs=[self.cell_key, n, cells_x * m.x_bins], outputs=[self.row_start])
                 self._launch(grid_kernels.bin_bounds, m.bin_cells,
-                             inputs=[self.cell_key, n, m.x_bins, m.bin_cells], outputs=[self.bin_start])
+                             inputs=[self.cell_key, self.row_start, m.x_bins, cells_x, m.bin_cells],
+                             outputs=[self.bin_start])
             else:  # one walk over the sorted keys
                 self._launch(grid_kernels.bin_bounds_serial, 1,
                              inputs=[self.cell_key, n, m.bin_count], outputs=[self.bin_start])

@@ -61,10 +61,12 @@ def test_x_slabs_change_only_the_summation_order(device):
 
 
 def test_bin_bounds_kernels_agree_with_numpy():
-    """Both bounds kernels (a binary search per cell, and the CPU's one walk) give numpy's
-    first slot of every bin, empty bins and the sentinel of retired particles included."""
+    """Both bounds kernels (a binary search per row, then per cell within its row; and the CPU's
+    one walk) give numpy's first slot of every bin, empty bins and rows and the sentinel of
+    retired particles included."""
     rng = np.random.default_rng(3)
-    cells, x_bins, n = 50, 4, 300
+    rows, cells_x, x_bins, n = 10, 5, 4, 300
+    cells = rows * cells_x
     bins = cells * x_bins
     keys = np.sort(np.concatenate([rng.integers(0, bins // 2, n - 20), rng.integers(bins - 8, bins, 10),
                                    np.full(10, bins)])).astype(np.int32)  # a gap, a dense end, 10 retired
@@ -73,7 +75,12 @@ def test_bin_bounds_kernels_agree_with_numpy():
     key_arr = wp.array(keys, dtype=wp.int32, device="cpu")
     a = wp.full(bins + 1, -1, dtype=wp.int32, device="cpu")
     b = wp.full(bins + 1, -1, dtype=wp.int32, device="cpu")
-    wp.launch(grid_kernels.bin_bounds, dim=cells, inputs=[key_arr, n, x_bins, cells], outputs=[a], device="cpu")
+    row_start = wp.full(rows + 1, -1, dtype=wp.int32, device="cpu")
+    wp.launch(grid_kernels.row_bounds, dim=rows + 1, inputs=[key_arr, n, cells_x * x_bins], outputs=[row_start],
+              device="cpu")
+    np.testing.assert_array_equal(row_start.numpy(), ref[:: cells_x * x_bins])
+    wp.launch(grid_kernels.bin_bounds, dim=cells, inputs=[key_arr, row_start, x_bins, cells_x, cells], outputs=[a],
+              device="cpu")
     wp.launch(grid_kernels.bin_bounds_serial, dim=1, inputs=[key_arr, n, bins], outputs=[b], device="cpu")
     np.testing.assert_array_equal(a.numpy(), ref)
     np.testing.assert_array_equal(b.numpy(), ref)
