@@ -144,7 +144,7 @@ class Model:
         # Rows per cell across y (and z) in the sort key: with 2 a pass reads the stencil as rows of
         # half cells, each clipped to reach, which leaves out more of the cells' far corners (175 ->
         # 113 candidates on the 3D lattice, 31 -> 25 in 2D) for 2.6x the rows: CUDA's default (on
-        # an H100 the step is 9 % faster at 1.6M fluid). 1 keeps rows of whole cells: the CPU's
+        # an H100 the step is 14 % faster at 1.6M fluid). 1 keeps rows of whole cells: the CPU's
         # default, where the per-row cost outweighs the candidates saved.
         if row_split is None:
             whole = self.x_bins == 1 or (search or scene.numerics.search) == "cell-loop" or not self.device.is_cuda

@@ -187,10 +187,10 @@ class Solver:
         Several lanes share each particle's stencil rows (one per row: 3^(d-1)) and their partial
         sums are combined in lane order, so the results do not depend on thread timing. Meant for
         small scenes on a GPU, which have few particles to hide memory latency with (25,000 fluid
-        particles are ~6 warps per streaming multiprocessor). Measured on an H200
-        (benchmarks/gpu_step.py), 9 lanes are slower than one at 98k and 478k particles (0.73
-        against 0.42 ms, 3.72 against 0.92 ms per step): one stays the default. Needs the
-        neighbour lists off.
+        particles are ~6 warps per streaming multiprocessor). Measured on an H100
+        (benchmarks/gpu_step.py, lists off in both), 9 lanes are slower than one at 98k and 478k
+        particles (0.687 against 0.356 ms, 3.55 against 0.831 ms per step): one stays the default.
+        Needs the neighbour lists off.
         """
         lanes = int(lanes)
         if lanes < 1:
