@@ -160,6 +160,43 @@ def bin_bounds_serial(
 
 
 @wp.kernel
+def sort_nearly_sorted(
+    cell_key: wp.array[wp.int32],
+    sorted_index: wp.array[wp.int32],
+    count: int,
+    budget: int,
+    over_budget: wp.array[wp.int32],
+):
+    """Stable insertion sort of (key, slot) pairs by key, in place, by one thread: the CPU's sort.
+
+    The particles are in the previous step's cell order, so their new keys are nearly sorted: on
+    dam_break_2d and dam_break_3d fewer than one element move per particle and step. The sort
+    stops once ``budget`` moves are spent (the first step's scene order, say) and raises
+    ``over_budget``; the arrays are then still a permutation with equal keys in their first
+    order, and a radix sort finishes the job. A stable sort's result is unique, so either way
+    the order is the radix sort's, bit for bit.
+    """
+    over_budget[0] = 0
+    moves = int(0)
+    k = int(1)
+    while k < count:
+        key = cell_key[k]
+        index = sorted_index[k]
+        j = k - 1
+        while j >= 0 and cell_key[j] > key:
+            cell_key[j + 1] = cell_key[j]
+            sorted_index[j + 1] = sorted_index[j]
+            j -= 1
+        cell_key[j + 1] = key
+        sorted_index[j + 1] = index
+        moves += k - 1 - j
+        k += 1
+        if moves > budget:
+            over_budget[0] = 1
+            k = count
+
+
+@wp.kernel
 def permute_to_cells(
     order: wp.array[wp.int32],
     x: wp.array[wp.vec3],

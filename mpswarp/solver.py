@@ -34,6 +34,8 @@ _INT_MAX = np.iinfo(np.int32).max
 _STATUS_INIT = np.array([0, _INT_MAX, _INT_MAX, 0, _INT_MAX, _INT_MAX, 0, _INT_MAX, _INT_MAX, 0],
                         dtype=np.int32)
 assert len(_STATUS_INIT) == STATUS_SIZE
+# The CPU's insertion sort gives up after this many moves per particle (Solver.sort_keys).
+INSERTION_BUDGET = 8
 _FLAG_SLOTS = (STATUS_MARGIN_COUNT, STATUS_ESCAPED_COUNT, STATUS_NAN_COUNT)  # count, first particle, first step
 
 
@@ -95,6 +97,8 @@ class Solver:
         rows = model.row_dims[0] * model.row_dims[1]
         self.row_start = wp.zeros(rows + 1 if dev.is_cuda else 1, dtype=wp.int32, device=dev)
         self.status = wp.array(_STATUS_INIT, dtype=wp.int32, device=dev)
+        self._insertion_sort = None  # the CPU's sort, packed at its first use (sort_keys)
+        self._over_budget = wp.zeros(1, dtype=wp.int32, device=dev)
         self._programs = {}  # CPU: recorded steps by (state_in, state_out, dt)
         self._recording = None
         self.workers = 1 if dev.is_cuda else max(1, int(workers or cpu_workers()))
@@ -339,10 +343,26 @@ class Solver:
             self._call(lambda: self.hash_grid.build(x, m.cell_size))
 
     def sort_keys(self) -> None:
-        """Radix-sort the slots by their binned keys (dense grid), over only the bits a key can
-        have (bins and the sentinel): fewer radix passes."""
-        end_bit = max(1, int(self.model.bin_count).bit_length())
-        wp.utils.radix_sort_pairs(self.cell_key, self.sorted_index, self.model.particle_count, 0, end_bit)
+        """Sort the slots stably by their binned keys (dense grid).
+
+        CUDA: a radix sort over only the bits a key can have (bins and the sentinel): fewer
+        passes. CPU: an insertion sort first, since the keys come nearly sorted (the particles are
+        in the last step's cell order; 0.03 against 0.2 ms for dam_break_2d's 9,354 particles),
+        and the radix sort only where that ran over its budget of moves (the first step). Both
+        give the one stable order.
+        """
+        m = self.model
+        if not m.device.is_cuda:
+            if self._insertion_sort is None:
+                self._insertion_sort = wp.launch(
+                    grid_kernels.sort_nearly_sorted, 1, device=m.device, record_cmd=True,
+                    inputs=[self.cell_key, self.sorted_index, m.particle_count, min(INSERTION_BUDGET * m.particle_count, 2**30),
+                            self._over_budget])
+            self._insertion_sort.launch()
+            if not self._over_budget.numpy()[0]:
+                return
+        end_bit = max(1, int(m.bin_count).bit_length())
+        wp.utils.radix_sort_pairs(self.cell_key, self.sorted_index, m.particle_count, 0, end_bit)
 
     def gather(self, name: str, x: wp.array, data, kind: wp.array | None = None, cell_order: bool = False) -> None:
         """Launch neighbour pass ``name`` over positions x (a grid for x must have been built).

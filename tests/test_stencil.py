@@ -86,6 +86,32 @@ def test_bin_bounds_kernels_agree_with_numpy():
     np.testing.assert_array_equal(b.numpy(), ref)
 
 
+@pytest.mark.parametrize("order", ["nearly sorted", "shuffled"])
+def test_sort_gives_numpy_stable_order(order, device):
+    """The step's sort (on the CPU an insertion sort, with the radix sort after it where it runs
+    over its budget of moves; on CUDA the radix sort) orders the slots as numpy's stable argsort,
+    equal keys and retired particles (the sentinel key) included."""
+    sim = mpswarp.Simulation(small_scene(particle_spacing=0.146 / 16), device=device)
+    solver, m = sim.solver, sim.model
+    n, bins = m.particle_count, m.bin_count
+    rng = np.random.default_rng(5)
+    # ~2 particles a bin, as in a step, and 30 retired (the sentinel key), sorted last already
+    keys = np.sort(np.concatenate([rng.integers(0, min(bins, n // 2), n - 30), np.full(30, bins)])).astype(np.int32)
+    if order == "nearly sorted":  # the next step's keys: a few particles moved a bin or a row
+        moved = rng.choice(n, n // 20, replace=False)
+        keys[moved] = np.clip(keys[moved] + rng.integers(-3, 4, len(moved)), 0, bins)
+    else:
+        rng.shuffle(keys)
+    solver.cell_key.assign(np.concatenate([keys, np.zeros(n, np.int32)]))
+    solver.sorted_index.assign(np.concatenate([np.arange(n, dtype=np.int32), np.zeros(n, np.int32)]))
+    solver.sort_keys()
+    ref = np.argsort(keys, kind="stable")
+    np.testing.assert_array_equal(solver.sorted_index.numpy()[:n], ref)
+    np.testing.assert_array_equal(solver.cell_key.numpy()[:n], keys[ref])
+    if device == "cpu":  # both of the CPU's paths are exercised
+        assert solver._over_budget.numpy()[0] == (order == "shuffled")
+
+
 @pytest.mark.parametrize("search", ["particle-loop", "cell-loop"])
 def test_cpu_workers_do_not_change_results(search):
     """A pass split over 1, 2 or 3 worker threads gives the same bits: every particle's sums
