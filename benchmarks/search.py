@@ -51,6 +51,7 @@ def measure(name, resolution, search, grid, device, graph, steps, repeats) -> di
 
     wp.config.log_level = wp.LOG_WARNING
     import mpswarp
+    from accuracy import device_name
     from timing import seconds_per_step
 
     sim = mpswarp.Simulation(scene_at(name, resolution), device=device, grid="dense" if grid in DENSE_VARIANTS else grid,
@@ -58,7 +59,7 @@ def measure(name, resolution, search, grid, device, graph, steps, repeats) -> di
     ms = seconds_per_step(sim, steps, repeats) * 1e3
     pool = wp.get_mempool_used_mem_high(sim.device) if sim.device.is_cuda and wp.is_mempool_enabled(sim.device) else 0
     return {
-        "scene": name, "device": sim.device.alias, "device_name": sim.device.name, "search": search,
+        "scene": name, "device": sim.device.alias, "device_name": device_name(sim.device), "search": search,
         "grid": "-" if search == "all-pairs" else grid, "graph": bool(sim.use_graph),
         "particles": sim.particle_count, "fluid": sim.fluid_count, "l0": sim.model.l0, "dt": sim.dt,
         "x_bins": sim.model.x_bins, "row_split": sim.model.row_split, "neighbor_list": sim.solver.neighbor_list,
