@@ -44,6 +44,9 @@ GRIDS = ("dense", "hash", "all-pairs")
 SEARCHES = ("particle-loop", "cell-loop")
 
 _MODULE_OPTIONS = {"enable_backward": False, "optimization_level": 3}
+# A pass at the build positions reads candidates within re + this x l0: the clip's cell-unit
+# arithmetic rounds at ~1e-4 l0, and no pair within re may fall outside it.
+BUILD_REACH_PAD = 0.01
 
 
 @wp.struct
@@ -86,7 +89,7 @@ class NeighborGrid:
 class PassSpec:
     """One neighbour pass: its data struct, accumulator type, funcs and particle masks."""
 
-    def __init__(self, name, data_type, acc_type, init, pair, finish, targets, sources, short_range=False,
+    def __init__(self, name, data_type, acc_type, init, pair, finish, targets, sources, reach="moved",
                  combine="add", records=False):
         self.name = name
         # With neighbour lists: this pass records each fluid particle's list (_make_record_kernel).
@@ -94,10 +97,16 @@ class PassSpec:
         # How the partial results of a particle's lanes combine (their init is the identity of
         # "add"; "min" takes init on every lane, which min leaves unchanged).
         self.combine = combine
-        # A short-range pass (the collision model) only needs neighbours within the collision
-        # distance: the cells it reads are those within that distance plus the margin, mostly
-        # 2 per axis instead of 3.
-        self.short_range = short_range
+        # How far from i the pass reads the build positions of its candidates:
+        # "moved": re + the 0.2 l0 margin (one cell side), for a pass at positions that moved since
+        #   the build (r*, the density, P_min and gradient passes);
+        # "build": re (padded, BUILD_REACH_PAD), for a pass at the build positions themselves
+        #   (viscosity): no candidate beyond re can be a neighbour there;
+        # "collision": the collision distance + the margin (the collision model at the corrected
+        #   positions), mostly 2 cells per axis instead of 3.
+        if reach not in ("moved", "build", "collision"):
+            raise ValueError(f"unknown reach {reach!r}")
+        self.reach = reach
         self.data_type = data_type
         self.acc_type = acc_type
         self.init = init
@@ -110,7 +119,7 @@ class PassSpec:
 PASSES = (
     # seed eq. 7 + eq. 6: fluid i, over fluid and wall j (dummies only fill number density)
     PassSpec("viscosity", passes.PredictData, wp.vec3, passes.viscosity_init,
-             passes.viscosity_pair, passes.viscosity_finish, MASK_FLUID, MASK_FLUID_WALL),
+             passes.viscosity_pair, passes.viscosity_finish, MASK_FLUID, MASK_FLUID_WALL, reach="build"),
     # seed eq. 9 + eq. 8: fluid and wall i, over every present particle
     PassSpec("density", passes.DensityData, float, passes.density_init,
              passes.density_pair, passes.density_finish, MASK_FLUID_WALL, MASK_PRESENT, records=True),
@@ -120,7 +129,7 @@ PASSES = (
     PassSpec("gradient", passes.GradientData, wp.vec3, passes.gradient_init,
              passes.gradient_pair, passes.gradient_finish, MASK_FLUID, MASK_FLUID_WALL),
     PassSpec("collision", passes.CollisionData, wp.vec3, passes.collision_init,
-             passes.collision_pair, passes.collision_finish, MASK_FLUID, MASK_FLUID_WALL, short_range=True),
+             passes.collision_pair, passes.collision_finish, MASK_FLUID, MASK_FLUID_WALL, reach="collision"),
     PassSpec("count", passes.CountData, int, passes.count_init,
              passes.count_pair, passes.count_finish, MASK_PRESENT, MASK_PRESENT),
 )
@@ -216,13 +225,15 @@ def fluid_near(g: NeighborGrid, xi: wp.vec3) -> bool:
     return False
 
 
-def _make_reach(short_range):
-    """How far from i the pass looks for neighbours' build positions [m]."""
+def _make_reach(reach):
+    """How far from i the pass looks for neighbours' build positions [m] (``PassSpec.reach``)."""
 
     @wp.func
     def pass_reach(g: NeighborGrid, c: Constants) -> float:
-        if wp.static(short_range):
+        if wp.static(reach == "collision"):
             return c.collision_reach
+        if wp.static(reach == "build"):  # padded against the clip's float rounding
+            return c.re + BUILD_REACH_PAD * c.l0
         return g.query_radius
 
     return pass_reach
@@ -231,7 +242,7 @@ def _make_reach(short_range):
 def _make_process(spec, grid):
     """The per-particle body of a pass: i's sum over its neighbours (lane ``lane`` of ``lanes``)."""
     visit = _make_visit(spec)
-    pass_reach = _make_reach(spec.short_range)
+    pass_reach = _make_reach(spec.reach)
     init = spec.init
     data_type = spec.data_type
     acc_type = spec.acc_type
