@@ -347,7 +347,7 @@ class Solver:
 
         CUDA: a radix sort over only the bits a key can have (bins and the sentinel): fewer
         passes. CPU: an insertion sort first, since the keys come nearly sorted (the particles are
-        in the last step's cell order; 0.03 against 0.2 ms for dam_break_2d's 9,354 particles),
+        in the last step's cell order; 0.05 against 0.2 ms for dam_break_2d's 9,354 particles),
         and the radix sort only where that ran over its budget of moves (the first step). Both
         give the one stable order.
         """
