@@ -116,16 +116,19 @@ def main():
     scene = dataclasses.replace(base_scene, particle_spacing=args.l0)
     # (label, Simulation arguments, change before the first step); the first row is production.
     other_split = 2 if mpswarp.model.ROW_SPLIT == 1 else 1
+    production = ("production (dense, clipped stencil, neighbour lists, graph)", {}, None)
+    no_lists = ("production without lists (every pass reads the grid)", dict(neighbor_list=False), None)
+    baseline = ("baseline (hash, no graph)", dict(grid="hash", use_graph=False), None)
     variants = [
-        ("production (dense, clipped stencil, neighbour lists, graph)", {}, None),
+        production,
         (f"production, {other_split} rows per cell across y and z", dict(row_split=other_split), None),
         ("production, 8 slabs per cell (x_bins = 8)", dict(x_bins=8), None),
         ("production, lists particle-major", {}, lambda sim: sim.set_neighbor_list(True, "particle-major")),
         ("production, 128 threads per block", {}, lambda sim: setattr(sim.solver, "block_dim", 128)),
-        ("production without lists (every pass reads the grid)", dict(neighbor_list=False), None),
+        no_lists,
         (f"without lists, {other_split} rows per cell", dict(row_split=other_split, neighbor_list=False), None),
         ("whole cubes (x_bins = 1: the seed's stencil, no lists)", dict(x_bins=1, neighbor_list=False), None),
-        ("baseline (hash, no graph)", dict(grid="hash", use_graph=False), None),
+        baseline,
     ]
     rows = []
     for label, kwargs, change in variants:
@@ -152,12 +155,12 @@ def main():
     # The same size in mid-flow: the table above starts from rest (the column still standing),
     # and a step costs more once the column has collapsed and spread.
     flow_rows = []
-    in_flow = ("production", "production without lists", "baseline")
-    for label, kwargs, _ in [v for v in variants if v[0].split(" (")[0] in in_flow]:
+    for variant in (production, no_lists, baseline):
+        label, kwargs, _ = variant
         sim = mpswarp.Simulation(scene, device=dev, **kwargs)
         sim.advance_to(args.flow_time)
         flow_rows.append((label, seconds_per_step(sim, 20, 5)))
-        if not kwargs:
+        if variant is production:
             flow_breakdown = breakdown(sim)
             flow_sort = sort_ms(sim)
         del sim

@@ -97,6 +97,7 @@ class Model:
             whole cells.
         row_split_yz: The split across y and across z (1 along z in 2D).
         row_dims: Rows of the sort across y and z (``grid_dims`` times the split; 1 along z in 2D).
+        row_count: Rows of the sort in all.
         bin_count: Bins of the sort: rows x cells along x x slabs.
         constants: The :class:`Constants` struct the kernels receive.
     """
@@ -154,7 +155,8 @@ class Model:
             raise ValueError(f"row_split must be >= 1, got {self.row_split}")
         self.row_split_yz = (self.row_split, self.row_split if d == 3 else 1)
         self.row_dims = [dims[1] * self.row_split_yz[0], dims[2] * self.row_split_yz[1]]
-        self.bin_cells = dims[0] * self.row_dims[0] * self.row_dims[1]
+        self.row_count = self.row_dims[0] * self.row_dims[1]
+        self.bin_cells = dims[0] * self.row_count
         self.bin_count = self.bin_cells * self.x_bins
         # Neighbour lists (Solver.set_neighbor_list): each fluid particle's neighbours within re,
         # room for 1.6x the lattice's count (12 in 2D, 32 in 3D for re = 2.1 l0), in whole 8s.

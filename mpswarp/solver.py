@@ -94,11 +94,13 @@ class Solver:
         self.cell_key = wp.zeros(2 * n, dtype=wp.int32, device=dev)
         self.sorted_index = wp.zeros(2 * n, dtype=wp.int32, device=dev)
         self.bin_start = wp.zeros(model.bin_count + 1, dtype=wp.int32, device=dev)
-        rows = model.row_dims[0] * model.row_dims[1]
-        self.row_start = wp.zeros(rows + 1 if dev.is_cuda else 1, dtype=wp.int32, device=dev)
+        self.row_start = wp.zeros(model.row_count + 1 if dev.is_cuda else 1, dtype=wp.int32, device=dev)
         self.status = wp.array(_STATUS_INIT, dtype=wp.int32, device=dev)
-        self._insertion_sort = None  # the CPU's sort, packed at its first use (sort_keys)
         self._over_budget = wp.zeros(1, dtype=wp.int32, device=dev)
+        # The CPU's sort (sort_keys), packed once.
+        self._insertion_sort = None if dev.is_cuda else wp.launch(
+            grid_kernels.sort_nearly_sorted, 1, device=dev, record_cmd=True,
+            inputs=[self.cell_key, self.sorted_index, n, min(INSERTION_BUDGET * n, 2**30), self._over_budget])
         self._programs = {}  # CPU: recorded steps by (state_in, state_out, dt)
         self._recording = None
         self.workers = 1 if dev.is_cuda else max(1, int(workers or cpu_workers()))
@@ -329,9 +331,8 @@ class Solver:
         if self.grid == "dense":
             self._call(self.sort_keys)
             if m.device.is_cuda:  # a binary search per row, then one per cell within its row
-                rows = m.row_dims[0] * m.row_dims[1]
                 cells_x = m.grid_dims[0]
-                self._launch(grid_kernels.row_bounds, rows + 1,
+                self._launch(grid_kernels.row_bounds, m.row_count + 1,
                              inputs=[self.cell_key, n, cells_x * m.x_bins], outputs=[self.row_start])
                 self._launch(grid_kernels.bin_bounds, m.bin_cells,
                              inputs=[self.cell_key, self.row_start, m.x_bins, cells_x, m.bin_cells],
@@ -352,12 +353,7 @@ class Solver:
         give the one stable order.
         """
         m = self.model
-        if not m.device.is_cuda:
-            if self._insertion_sort is None:
-                self._insertion_sort = wp.launch(
-                    grid_kernels.sort_nearly_sorted, 1, device=m.device, record_cmd=True,
-                    inputs=[self.cell_key, self.sorted_index, m.particle_count, min(INSERTION_BUDGET * m.particle_count, 2**30),
-                            self._over_budget])
+        if self._insertion_sort is not None:
             self._insertion_sort.launch()
             if not self._over_budget.numpy()[0]:
                 return
