@@ -14,6 +14,13 @@ neighbour sources and one of two loop orders:
   reads 170 candidates instead of the 27 whole cubes' 315, for 31 neighbours within re;
 - ``hash``: Warp's ``wp.HashGrid`` with the same cell side.
 
+The step runs the dense grid on a split layout (``NeighborGrid.split``): the walls and dummies,
+which never move, keep fixed slots after the fluid's, in cell order from the model on, with bin
+starts of their own built once; each step bins, sorts and gathers only the fluid. A row is read as
+its fluid span, then its static span, and the static span is clipped at re (padded) instead of
+re + 0.2 l0, since its particles cannot have drifted since a build. A wall's number density
+from the other walls and the dummies is summed once; the step adds the fluid's part.
+
 Loop orders: ``particle-loop`` (the textbook's: one thread per particle, which finds its cube and
 loops over the neighbouring cubes) and ``cell-loop`` (the seed's proposal: for each cube, for each
 particle in it, the neighbouring cubes; on the CPU device one kernel thread walks one cube's
@@ -72,8 +79,8 @@ class NeighborGrid:
     partial_v: wp.array[wp.vec3]
     partial_i: wp.array[wp.int32]
     # The step's neighbour lists (dense grid, particle loop, cell order): the density pass
-    # records each fluid particle's neighbours within re at r*, in slot order, for the passes
-    # at the same positions after it; entry k of slot i at
+    # records each fluid particle's neighbours within re at r*, in the grid loop's reading
+    # order, for the passes at the same positions after it; entry k of slot i at
     # list_index[i * list_stride_i + k * list_stride_k] (slot-major on a GPU: coalesced).
     list_index: wp.array[wp.int32]
     list_count: wp.array[wp.int32]  # true count: above list_capacity the passes read the grid
@@ -84,14 +91,29 @@ class NeighborGrid:
     # step), and the density pass leaves out the walls with no such cell among their 3^d.
     cell_fluid: wp.array[wp.int32]
     wall_skip: int
+    # The step's split layout (split = 1): the fluid particles take slots [0, fluid_count) and
+    # are binned and sorted every step, with their bins' starts in bin_start[0:part_stride]; the
+    # walls and dummies, which never move, keep slots [fluid_count, N) in cell order from the
+    # model on, with their bins' starts in bin_start[part_stride:]. A row is then read as its
+    # fluid span, then its static span. split = 0: one sort of every particle (diagnostics).
+    split: int
+    fluid_count: int
+    part_stride: int  # bins + 1
+    # Number density of each wall from the other walls and the dummies, summed once (they never
+    # move); the step's density pass adds the fluid's part to it (static_pass = 1: summing it).
+    static_n: wp.array[float]
+    static_pass: int
 
 
 class PassSpec:
     """One neighbour pass: its data struct, accumulator type, funcs and particle masks."""
 
     def __init__(self, name, data_type, acc_type, init, pair, finish, targets, sources, reach="moved",
-                 combine="add", records=False):
+                 combine="add", records=False, static_sums=False):
         self.name = name
+        # In the split layout a wall target starts from its summed static part (Solver.static_n)
+        # and reads only the fluid.
+        self.static_sums = static_sums
         # With neighbour lists: this pass records each fluid particle's list (_make_record_kernel).
         self.records = records
         # How the partial results of a particle's lanes combine (their init is the identity of
@@ -122,7 +144,8 @@ PASSES = (
              passes.viscosity_pair, passes.viscosity_finish, MASK_FLUID, MASK_FLUID_WALL, reach="build"),
     # seed eq. 9 + eq. 8: fluid and wall i, over every present particle
     PassSpec("density", passes.DensityData, float, passes.density_init,
-             passes.density_pair, passes.density_finish, MASK_FLUID_WALL, MASK_PRESENT, records=True),
+             passes.density_pair, passes.density_finish, MASK_FLUID_WALL, MASK_PRESENT, records=True,
+             static_sums=True),
     PassSpec("pmin", passes.PminData, float, passes.pmin_init,
              passes.pmin_pair, passes.pmin_finish, MASK_FLUID, MASK_FLUID_WALL, combine="min"),
     # seed eq. 10 + eq. 11
@@ -179,8 +202,8 @@ def stencil_rows(g: NeighborGrid, q: wp.vec3, rc: float) -> wp.vec4i:
 
 
 @wp.func
-def row_slots(g: NeighborGrid, q: wp.vec3, rc: float, ky: int, kz: int) -> wp.vec2i:
-    """The sorted slots [start, end) of row (ky, kz) that lie within rc of q (cell units).
+def row_bins(g: NeighborGrid, q: wp.vec3, rc: float, ky: int, kz: int) -> wp.vec2i:
+    """The bins [first, end) of row (ky, kz) that lie within rc of q (cell units); (0, 0) if none.
 
     Clipped: only the x-slabs within sqrt(rc^2 - d_yz^2) of q, none where d_yz >= rc; unclipped
     (``g.clip == 0``): the whole cells within rc along x.
@@ -202,7 +225,15 @@ def row_slots(g: NeighborGrid, q: wp.vec3, rc: float, ky: int, kz: int) -> wp.ve
     if b0 > b1:
         return wp.vec2i(0, 0)
     row = (kz * g.row_dims[0] + ky) * bins_x
-    return wp.vec2i(g.bin_start[row + b0], g.bin_start[row + b1 + 1])
+    return wp.vec2i(row + b0, row + b1 + 1)
+
+
+@wp.func
+def part_span(g: NeighborGrid, part: int, bins: wp.vec2i) -> wp.vec2i:
+    """The sorted slots [start, end) of bins [first, end) in part 0 (the sorted particles; in the
+    split layout the fluid) or part 1 (the split layout's walls and dummies)."""
+    o = part * g.part_stride
+    return wp.vec2i(g.bin_start[o + bins[0]], g.bin_start[o + bins[1]])
 
 
 @wp.func
@@ -226,7 +257,9 @@ def fluid_near(g: NeighborGrid, xi: wp.vec3) -> bool:
 
 
 def _make_reach(reach):
-    """How far from i the pass looks for neighbours' build positions [m] (``PassSpec.reach``)."""
+    """How far from i the pass looks for neighbours' build positions [m] (``PassSpec.reach``):
+    for the particles binned at this step's build, and for the split layout's walls and dummies,
+    which never move and so need no margin."""
 
     @wp.func
     def pass_reach(g: NeighborGrid, c: Constants) -> float:
@@ -236,18 +269,38 @@ def _make_reach(reach):
             return c.re + BUILD_REACH_PAD * c.l0
         return g.query_radius
 
-    return pass_reach
+    @wp.func
+    def static_reach(g: NeighborGrid, c: Constants) -> float:
+        if wp.static(reach == "collision"):
+            return wp.sqrt(c.collision2) + BUILD_REACH_PAD * c.l0
+        return c.re + BUILD_REACH_PAD * c.l0
+
+    return pass_reach, static_reach
 
 
 def _make_process(spec, grid):
     """The per-particle body of a pass: i's sum over its neighbours (lane ``lane`` of ``lanes``)."""
     visit = _make_visit(spec)
-    pass_reach = _make_reach(spec.reach)
+    pass_reach, static_reach = _make_reach(spec.reach)
     init = spec.init
     data_type = spec.data_type
     acc_type = spec.acc_type
+    static_sums = spec.static_sums
+    same_reach = spec.reach == "build"
 
     if grid == "dense":
+
+        @wp.func
+        def visit_span(
+            g: NeighborGrid, c: Constants, d: data_type, x: wp.array[wp.vec3], kind: wp.array[wp.int32],
+            i: int, xi: wp.vec3, span: wp.vec2i, acc: acc_type,
+        ) -> acc_type:
+            for k in range(span[0], span[1]):
+                j = k
+                if g.in_cell_order == 0:
+                    j = g.sorted_index[k]
+                acc = visit(c, d, x, kind, i, xi, j, acc)
+            return acc
 
         @wp.func
         def process(
@@ -257,10 +310,22 @@ def _make_process(spec, grid):
             xi = x[i]
             acc = init(c, d, i)
             # Everything in cell units. Only j's drift since the build needs the margin, so the
-            # reach re + 0.2 l0 is one cell side: 3 cells per axis, fewer once clipped.
+            # reach re + 0.2 l0 is one cell side: 3 cells per axis, fewer once clipped. The split
+            # layout's walls and dummies never drift: their reach has no margin.
             q = (xi - g.origin) * g.inv_cell
             rc = pass_reach(g, c) * g.inv_cell
+            rs = static_reach(g, c) * g.inv_cell
             rows = stencil_rows(g, q, rc)
+            first_part = int(0)
+            parts = 1 + g.split
+            if wp.static(static_sums):
+                if g.split != 0 and i >= g.fluid_count:  # a wall: its static part is summed once
+                    if g.static_pass != 0:  # summing it: the walls and dummies only
+                        first_part = 1
+                    else:
+                        parts = 1
+                        if lane == 0:
+                            acc = acc + g.static_n[i]
             r = int(0)  # rows in turn: lane l of a particle's lanes reads rows l, l + lanes, ...
             for kz in range(rows[2], rows[3] + 1):
                 for ky in range(rows[0], rows[1] + 1):
@@ -268,12 +333,13 @@ def _make_process(spec, grid):
                     if lanes > 1:  # no integer modulo on the default path
                         take = r % lanes == lane
                     if take:
-                        span = row_slots(g, q, rc, ky, kz)
-                        for k in range(span[0], span[1]):
-                            j = k
-                            if g.in_cell_order == 0:
-                                j = g.sorted_index[k]
-                            acc = visit(c, d, x, kind, i, xi, j, acc)
+                        bins = row_bins(g, q, rc, ky, kz)
+                        if first_part == 0:
+                            acc = visit_span(g, c, d, x, kind, i, xi, part_span(g, 0, bins), acc)
+                        if parts > 1:
+                            if wp.static(not same_reach):
+                                bins = row_bins(g, q, rs, ky, kz)
+                            acc = visit_span(g, c, d, x, kind, i, xi, part_span(g, 1, bins), acc)
                     r += 1
             return acc
 
@@ -414,17 +480,20 @@ def _make_kernel(spec, grid, search, module):
             # A group of cell_lanes threads per cube (one thread on the CPU): the lanes take the
             # cube's particles in turn, and all of them read the same neighbour cubes, which on a
             # GPU the group's warp then shares through L1 instead of fetching them per particle.
+            # The split layout's cubes hold fluid and static particles in two spans.
             t = first + wp.tid() * stride
             cell = t // g.cell_lanes
-            k = g.bin_start[cell * g.x_bins] + t - cell * g.cell_lanes
-            end = g.bin_start[(cell + 1) * g.x_bins]
-            while k < end:
-                i = k
-                if g.in_cell_order == 0:
-                    i = g.sorted_index[k]
-                if in_mask(kind[i], targets):
-                    finish(c, d, i, x[i], process(g, x, kind, c, d, i, 0, 1))
-                k += g.cell_lanes
+            for part in range(g.static_pass, 1 + g.split):
+                o = part * g.part_stride
+                k = g.bin_start[o + cell * g.x_bins] + t - cell * g.cell_lanes
+                end = g.bin_start[o + (cell + 1) * g.x_bins]
+                while k < end:
+                    i = k
+                    if g.in_cell_order == 0:
+                        i = g.sorted_index[k]
+                    if in_mask(kind[i], targets):
+                        finish(c, d, i, x[i], process(g, x, kind, c, d, i, 0, 1))
+                    k += g.cell_lanes
 
     else:
         raise ValueError(f"unknown search {search!r}; expected one of {SEARCHES}")
@@ -434,8 +503,8 @@ def _make_kernel(spec, grid, search, module):
 def _make_list_kernel(spec, module):
     """Pass ``spec`` over the neighbour lists that the density pass recorded.
 
-    A list holds, in slot order, the j within re of i at r*. P_min and the gradient read r*, so
-    these are exactly the j they sum; the collision pass reads the corrected positions, each
+    A list holds, in the grid loop's reading order, the j within re of i at r*. P_min and the
+    gradient read r*, so these are exactly the j they sum; the collision pass reads the corrected positions, each
     within 0.4 l0 of r* (both within the 0.2 l0 margin of the build), so its pairs, closer than
     the collision distance (< l0) there, are closer than l0 + 0.8 l0 < re at r*: in the list.
     Either way the sums are the grid loop's, bit for bit. A particle whose list overflowed
@@ -483,6 +552,26 @@ def _make_record_kernel(spec, module):
     pair, init, finish = spec.pair, spec.init, spec.finish
     targets, sources = spec.targets, spec.sources
     data_type = spec.data_type
+    static_reach = _make_reach(spec.reach)[1]
+
+    @wp.func
+    def record_span(
+        g: NeighborGrid, c: Constants, d: data_type, x: wp.array[wp.vec3], kind: wp.array[wp.int32],
+        i: int, xi: wp.vec3, listed: bool, base: int, span: wp.vec2i, acc: float, count: int,
+    ):
+        for j in range(span[0], span[1]):
+            if j != i:
+                xij = x[j] - xi
+                r2 = wp.dot(xij, xij)
+                # visit's test, then visit's pair, and (fluid i) the j is listed
+                if r2 < c.re2 and r2 > c.coincident2:
+                    if in_mask(kind[j], sources):
+                        if listed:
+                            if count < g.list_capacity:
+                                g.list_index[base + count * g.list_stride_k] = j
+                            count += 1
+                        acc = pair(c, d, i, j, xij, r2, acc)
+        return acc, count
 
     @wp.kernel(module=module, name=f"{spec.name}_record")
     def kernel(
@@ -497,27 +586,25 @@ def _make_record_kernel(spec, module):
             listed = ki == FLUID
             q = (xi - g.origin) * g.inv_cell
             rc = g.query_radius * g.inv_cell
+            rs = static_reach(g, c) * g.inv_cell
             rows = stencil_rows(g, q, rc)
-            if not listed and g.wall_skip != 0:
-                if not fluid_near(g, xi):
+            parts = 1 + g.split
+            if not listed:
+                if g.wall_skip != 0 and not fluid_near(g, xi):
                     rows = wp.vec4i(0, -1, 0, -1)  # no row: n = init
+                elif g.split != 0:  # as process: the static part summed once, then the fluid
+                    acc = acc + g.static_n[i]
+                    parts = 1
             base = i * g.list_stride_i
             count = int(0)
             for kz in range(rows[2], rows[3] + 1):
                 for ky in range(rows[0], rows[1] + 1):
-                    span = row_slots(g, q, rc, ky, kz)
-                    for j in range(span[0], span[1]):
-                        if j != i:
-                            xij = x[j] - xi
-                            r2 = wp.dot(xij, xij)
-                            # visit's test, then visit's pair, and (fluid i) the j is listed
-                            if r2 < c.re2 and r2 > c.coincident2:
-                                if in_mask(kind[j], sources):
-                                    if listed:
-                                        if count < g.list_capacity:
-                                            g.list_index[base + count * g.list_stride_k] = j
-                                        count += 1
-                                    acc = pair(c, d, i, j, xij, r2, acc)
+                    bins = row_bins(g, q, rc, ky, kz)
+                    acc, count = record_span(g, c, d, x, kind, i, xi, listed, base, part_span(g, 0, bins), acc, count)
+                    if parts > 1:
+                        bins = row_bins(g, q, rs, ky, kz)
+                        acc, count = record_span(g, c, d, x, kind, i, xi, listed, base, part_span(g, 1, bins),
+                                                 acc, count)
             if listed:
                 g.list_count[i] = count
             finish(c, d, i, xi, acc)

@@ -10,16 +10,18 @@ import numpy as np
 import warp as wp
 
 from .errors import SceneError
-from .kernels.common import COINCIDENT_FRACTION, GRADIENT_PMIN, GRADIENT_SYMMETRIC, Constants
+from .kernels import grid as grid_kernels
+from .kernels.common import COINCIDENT_FRACTION, GRADIENT_PMIN, GRADIENT_SYMMETRIC, STATUS_SIZE, Constants
+from .kernels.neighbors import NeighborGrid
 from .particles import FLUID, Particles, count_particles, generate_particles, lattice_constants
 from .scene import VELOCITY_COURANT_LIMIT, Scene
 
 # Device bytes per particle: two states (x, u, n, p, kind, id), the step's scratch (x*, u*,
-# corrected x, u, cell-ordered x, u; P_min, neighbour count), the model's kinds and the identity
-# order, the sort's double-length keys and values, and the hash grid's arrays; the neighbour
-# lists add 4 bytes per entry and a count.
-BYTES_PER_PARTICLE = 2 * (12 + 12 + 4 + 4 + 4 + 4) + (6 * 12 + 4 + 4) + 4 + 4 + 16 + 16
-BYTES_PER_CELL = 4  # per bin of the sort (a slab of a row of a cell)
+# corrected x, u, cell-ordered x, u; P_min, neighbour count, the walls' static number density),
+# the model's kinds and the identity order, the sort's double-length keys and values, and the
+# hash grid's arrays; the neighbour lists add 4 bytes per entry and a count.
+BYTES_PER_PARTICLE = 2 * (12 + 12 + 4 + 4 + 4 + 4) + (6 * 12 + 4 + 4 + 4) + 4 + 4 + 16 + 16
+BYTES_PER_CELL = 8  # per bin of the sort (a slab of a row of a cell): the fluid's and the walls' starts
 X_BINS = 4  # slabs per cell: 0.575 l0 wide for re = 2.1 l0
 ROW_SPLIT = 2  # rows per cell across y and z on CUDA (benchmarks/gpu_step.py compares 1 and 2)
 
@@ -53,8 +55,9 @@ class State:
             with no fluid particle in their 3^d cells at the last step's build are not summed
             (no fluid particle could reach them): n = 0, P = 0.
         particle_kind: Kind of each slot (0 fluid, 1 wall, 2 dummy, 3 retired).
-        particle_id: The scene's index of the particle in each slot. The dense grid keeps the
-            particles in cell order, so slots and ids differ after the first step.
+        particle_id: The scene's index of the particle in each slot. The model lays the walls
+            and dummies out in cell order and the dense grid keeps the fluid in cell order, so
+            slots and ids differ.
     """
 
     ARRAYS = ("particle_x", "particle_u", "particle_n", "particle_p", "particle_kind", "particle_id")
@@ -66,7 +69,7 @@ class State:
         self.particle_n = wp.zeros(model.particle_count, dtype=float, device=dev)
         self.particle_p = wp.zeros(model.particle_count, dtype=float, device=dev)
         self.particle_kind = wp.array(model.initial_kind, dtype=wp.int32, device=dev)
-        self.particle_id = wp.array(np.arange(model.particle_count, dtype=np.int32), dtype=wp.int32, device=dev)
+        self.particle_id = wp.array(model.initial_id, dtype=wp.int32, device=dev)
 
     def assign(self, other: State) -> None:
         for name in self.ARRAYS:
@@ -86,8 +89,14 @@ class Model:
         lambda0: Laplacian coefficient [m^2].
         dt: Time step [s].
         sound_speed: Artificial sound speed c [m/s].
-        particle_count, fluid_count: Particle numbers (fluid particles come first).
-        particle_kind: Device array of the initial kinds, in the scene's order (diagnostics).
+        particle_count, fluid_count: Particle numbers.
+        initial_x, initial_u, initial_kind: The initial particles (numpy) in the model's slot
+            layout: the fluid first, in the scene's order, then the walls and dummies in the dense
+            grid's cell order (the order of their sort keys, stable), which the step keeps them in
+            (the split layout, see ``Solver``). Walls and dummies start at rest.
+        initial_id: The scene's index of the particle in each slot of that layout.
+        static_keys: The sort keys of the walls and dummies, in that layout (ascending).
+        particle_kind: Device array of the initial kinds, in that layout (diagnostics).
         box_lo, box_hi: The simulation box (tank, walls and headroom) [m], 3 components.
         cell_size: Neighbour cell side re + 0.2 l0 [m].
         grid_dims: Cells per axis (1 along z in 2D).
@@ -174,11 +183,52 @@ class Model:
             raise ValueError("fluid particles must come first")
         self.particle_count = len(kinds)
         self.fluid_count = nf
-        self.initial_x = np.asarray(particles.positions, dtype=np.float32)
-        self.initial_u = np.asarray(particles.velocities, dtype=np.float32)
-        self.initial_kind = kinds
-        self.particle_kind = wp.array(kinds, dtype=wp.int32, device=self.device)
         self.constants = self._constants()
+        x = np.asarray(particles.positions, dtype=np.float32)
+        u = np.array(particles.velocities, dtype=np.float32)
+        u[nf:] = 0.0
+        order, self.static_keys = self._static_order(x, kinds)
+        self.initial_id = order
+        self.initial_x = x[order]
+        self.initial_u = u[order]
+        self.initial_kind = kinds[order]
+        self.particle_kind = wp.array(self.initial_kind, dtype=wp.int32, device=self.device)
+
+    def grid_struct(self) -> NeighborGrid:
+        """The dense grid's geometry as the kernels see it (the Solver fills in the rest)."""
+        g = NeighborGrid()
+        g.query_radius = self.cell_size
+        g.origin = wp.vec3(*self.grid_origin)
+        g.inv_cell = 1.0 / self.cell_size
+        g.dims = wp.vec3i(*self.grid_dims)
+        g.x_bins = self.x_bins
+        g.row_dims = wp.vec2i(*self.row_dims)
+        g.row_scale = wp.vec2(*[float(k) for k in self.row_split_yz])
+        g.row_width = wp.vec2(*[1.0 / k for k in self.row_split_yz])
+        g.clip = 1 if self.x_bins > 1 else 0
+        g.fluid_count = self.fluid_count
+        g.part_stride = self.bin_count + 1
+        return g
+
+    def _static_order(self, x: np.ndarray, kinds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The slot layout (fluid in the scene's order, then walls and dummies by sort key) and
+        the walls' and dummies' keys in it, from the step's own binning kernel on this device
+        (so a particle on a slab's edge falls where the step's float32 arithmetic puts it)."""
+        n, nf, dev = len(kinds), self.fluid_count, self.device
+        keys = wp.zeros(n, dtype=wp.int32, device=dev)
+        wp.launch(grid_kernels.bin_particles, dim=n, device=dev,
+                  inputs=[wp.array(x, dtype=wp.vec3, device=dev), self.constants, self.grid_struct(),
+                          self.bin_count, wp.array(np.arange(n, dtype=np.int32), dtype=wp.int32, device=dev)],
+                  outputs=[wp.array(kinds, dtype=wp.int32, device=dev), keys,
+                           wp.zeros(n, dtype=wp.int32, device=dev), wp.zeros(STATUS_SIZE, dtype=wp.int32, device=dev)])
+        static = keys.numpy()[nf:]
+        rank = np.argsort(static, kind="stable")
+        return np.concatenate([np.arange(nf), nf + rank]).astype(np.int32), static[rank]
+
+    def static_bin_start(self) -> np.ndarray:
+        """First slot of each bin among the walls and dummies (slots fluid_count.. in the layout),
+        and the end (particle_count) last."""
+        return (self.fluid_count + np.searchsorted(self.static_keys, np.arange(self.bin_count + 1))).astype(np.int32)
 
     def _check_capacity(self, total: int, fluid: int) -> None:
         if fluid == 0:

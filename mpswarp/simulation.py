@@ -212,9 +212,10 @@ class Simulation:
             self.solver.clear_flags()
 
     # -- reading -------------------------------------------------------------------------
-    def _slot_ids(self) -> np.ndarray | None:
-        """The scene index of each slot, or None where slots are in the scene's order."""
-        return self.state.particle_id.numpy() if self.solver.reorder else None
+    def _slot_ids(self) -> np.ndarray:
+        """The scene index of each slot (the model's layout puts walls and dummies in cell order,
+        and the dense grid sorts the fluid by cell every step)."""
+        return self.state.particle_id.numpy()
 
     def _by_id(self, array: wp.array, ids: np.ndarray | None = None) -> np.ndarray:
         """A state array on the host, in the scene's particle order (fluid first).
@@ -222,8 +223,6 @@ class Simulation:
         ``ids`` (from :meth:`_slot_ids`) lets several reads of one state share one transfer.
         """
         a = array.numpy()
-        if not self.solver.reorder:
-            return a.copy()
         out = np.empty_like(a)
         out[self._slot_ids() if ids is None else ids] = a
         return out
@@ -258,8 +257,9 @@ class Simulation:
 
     def particle_pressures(self) -> np.ndarray:
         """(N,) pressures of all particles in the scene's order (dummies: 0) [Pa]."""
-        p = self._by_id(self.state.particle_p)
-        p[self.model.initial_kind == DUMMY] = 0.0
+        ids = self._slot_ids()
+        p = self._by_id(self.state.particle_p, ids)
+        p[self._by_id(self.state.particle_kind, ids) == DUMMY] = 0.0
         return p
 
     def device_fluid_positions(self) -> wp.array:

@@ -17,7 +17,8 @@ from .kernels.common import (
     STATUS_SIZE,
     STATUS_STEP,
 )
-from .kernels.neighbors import NeighborGrid, neighbor_kernels
+from .kernels.common import MASK_FLUID
+from .kernels.neighbors import PASSES, neighbor_kernels
 from .kernels.passes import (
     CollisionData,
     CountData,
@@ -36,6 +37,7 @@ _STATUS_INIT = np.array([0, _INT_MAX, _INT_MAX, 0, _INT_MAX, _INT_MAX, 0, _INT_M
 assert len(_STATUS_INIT) == STATUS_SIZE
 # The CPU's insertion sort gives up after this many moves per particle (Solver.sort_keys).
 INSERTION_BUDGET = 8
+_TARGETS = {spec.name: spec.targets for spec in PASSES}
 _FLAG_SLOTS = (STATUS_MARGIN_COUNT, STATUS_ESCAPED_COUNT, STATUS_NAN_COUNT)  # count, first particle, first step
 
 
@@ -93,14 +95,15 @@ class Solver:
         self.neighbor_count = wp.zeros(n, dtype=wp.int32, device=dev)
         self.cell_key = wp.zeros(2 * n, dtype=wp.int32, device=dev)
         self.sorted_index = wp.zeros(2 * n, dtype=wp.int32, device=dev)
-        self.bin_start = wp.zeros(model.bin_count + 1, dtype=wp.int32, device=dev)
+        # the bins' first slots: the sorted particles', then (split layout) the walls' and dummies'
+        self.bin_start = wp.zeros(2 * (model.bin_count + 1), dtype=wp.int32, device=dev)
         self.row_start = wp.zeros(model.row_count + 1 if dev.is_cuda else 1, dtype=wp.int32, device=dev)
         self.status = wp.array(_STATUS_INIT, dtype=wp.int32, device=dev)
         self._over_budget = wp.zeros(1, dtype=wp.int32, device=dev)
         # The CPU's sort (sort_keys), packed once.
-        self._insertion_sort = None if dev.is_cuda else wp.launch(
-            grid_kernels.sort_nearly_sorted, 1, device=dev, record_cmd=True,
-            inputs=[self.cell_key, self.sorted_index, n, min(INSERTION_BUDGET * n, 2**30), self._over_budget])
+        self.reorder = self.grid == "dense" and self.search != "all-pairs"
+        self.sort_count = model.fluid_count if self.reorder else n  # the slots the step sorts
+        self._insertion_sort = None if dev.is_cuda else self._pack_insertion_sort(self.sort_count)
         self._programs = {}  # CPU: recorded steps by (state_in, state_out, dt)
         self._recording = None
         self.workers = 1 if dev.is_cuda else max(1, int(workers or cpu_workers()))
@@ -111,25 +114,21 @@ class Solver:
                                               for _ in range(self.workers - 1)]
         self.identity = wp.array(np.arange(n, dtype=np.int32), dtype=wp.int32, device=dev)
         # The dense grid sorts the particles into cell order every step (coalesced neighbour reads).
-        self.reorder = self.grid == "dense" and self.search != "all-pairs"
-        self.x_sorted = wp.zeros(n if self.reorder else 1, dtype=wp.vec3, device=dev)
+        # The split layout: walls and dummies keep their slots (the model's cell order) in every
+        # buffer, and each step bins, sorts and gathers the fluid only (slots [0, fluid_count)).
+        self.split = self.reorder
+        self.x_sorted = wp.array(model.initial_x, dtype=wp.vec3, device=dev) if self.reorder else \
+            wp.zeros(1, dtype=wp.vec3, device=dev)
         self.u_sorted = wp.zeros(n if self.reorder else 1, dtype=wp.vec3, device=dev)
 
-        g = NeighborGrid()
-        g.query_radius = model.cell_size
+        g = model.grid_struct()
         g.bin_start = self.bin_start
         g.sorted_index = self.sorted_index
-        g.origin = wp.vec3(*model.grid_origin)
-        g.inv_cell = 1.0 / model.cell_size
-        g.dims = wp.vec3i(*model.grid_dims)
-        g.x_bins = model.x_bins
         if model.row_split > 1 and self.search == "cell-loop":
             raise ValueError("the cell loop walks whole cells: it needs row_split = 1")
-        g.row_dims = wp.vec2i(*model.row_dims)
-        g.row_scale = wp.vec2(*[float(k) for k in model.row_split_yz])
-        g.row_width = wp.vec2(*[1.0 / k for k in model.row_split_yz])
-        g.clip = 1 if model.x_bins > 1 else 0
         g.in_cell_order = 0
+        g.split = 0
+        g.static_pass = 0
         # Cell loop: one thread per cube on the CPU; on a GPU a group of lanes per cube, about as
         # many as a cube holds particles (cube side 2.3 l0: ~5 in 2D, ~12 in 3D).
         g.cell_lanes = 1 if not dev.is_cuda else (8 if model.dimension == 2 else 16)
@@ -145,12 +144,39 @@ class Solver:
         g.particle_lanes = 1
         self.set_neighbor_list(True if neighbor_list is None else neighbor_list)
         self.set_particle_lanes(1)
+        g.static_n = wp.zeros(n if self.split else 1, dtype=float, device=dev)
+        if self.split:
+            self._sum_static_density()
+
+    def _sum_static_density(self) -> None:
+        """The split layout's fixed part: the walls' and dummies' bins, and each wall's number
+        density from the other walls and the dummies (the step's density pass adds the fluid's).
+
+        Summed once by the density kernel itself, over the walls and dummies only (the pairs the
+        step would sum, in the order it reads them)."""
+        m, g = self.model, self.neighbor_grid
+        nf, n, dev = m.fluid_count, m.particle_count, m.device
+        wp.copy(self.bin_start, wp.array(m.static_bin_start(), dtype=wp.int32, device=dev),
+                dest_offset=m.bin_count + 1)
+        data = DensityData()
+        data.n, data.p = g.static_n, wp.zeros(n, dtype=float, device=dev)
+        g.split, g.in_cell_order, g.static_pass = 1, 1, 1
+        try:
+            if self.search == "cell-loop":
+                dim, first = m.cell_count * g.cell_lanes, 0
+            else:
+                dim, first = n - nf, nf
+            if dim > 0:
+                wp.launch(self.kernels["density"], dim=dim, device=dev,
+                          inputs=[g, self.x_sorted, m.particle_kind, m.constants, data, first, 1])
+        finally:
+            g.split, g.in_cell_order, g.static_pass = 0, 0, 0
 
     def set_neighbor_list(self, on: bool, layout: str | None = None) -> None:
         """Record neighbour lists in the density pass (default on) for the dense particle loop.
 
         The density pass sums over the grid's stencil at r* as usual and lists, for each fluid
-        particle, the j it summed, in slot order; P_min and the gradient, at the same r*, and the
+        particle, the j it summed, in the order it read them; P_min and the gradient, at the same r*, and the
         collision model (whose pairs provably lie in it, see ``kernels/neighbors.py``) then read
         that list (on the 3D lattice 32 entries instead of the stencil's 170 candidates). Their
         sums are bit for bit the grid loop's (same pairs, same order). The capacity is fixed
@@ -268,13 +294,13 @@ class Solver:
         # also gathered into cell order, so that neighbours are contiguous in memory.
         if self.neighbor_grid.wall_skip:  # cleared, then marked while binning
             self._call(self.neighbor_grid.cell_fluid.zero_)
-        self.build_grid(state_in.particle_x, state_in.particle_kind, state_in.particle_id)
+        self.build_grid(state_in.particle_x, state_in.particle_kind, state_in.particle_id, self.sort_count)
         kind, ids = state_out.particle_kind, state_out.particle_id
         if self.reorder:
             x, u = self.x_sorted, self.u_sorted
             outputs = [x, u, kind, ids, self.x_star, x_corr, state_out.particle_x, self.u_star, u_corr,
                        state_out.particle_u]
-            self._launch_ranges(grid_kernels.permute_to_cells, m.particle_count, lambda w, first, stride: (
+            self._launch_ranges(grid_kernels.permute_to_cells, self.sort_count, lambda w, first, stride: (
                 [self.sorted_index, state_in.particle_x, state_in.particle_u, state_in.particle_kind,
                  state_in.particle_id, first], outputs))
         else:
@@ -290,7 +316,7 @@ class Solver:
         if self.viscous:
             self.gather("viscosity", x, predict, kind, self.reorder)  # eqs. 7 and 6
         else:
-            self._launch(integrate.predict, m.particle_count,  # eq. 6, nu = 0
+            self._launch(integrate.predict, self.sort_count,  # eq. 6, nu = 0 (fluid first)
                          inputs=[x, kind, m.constants, predict])
         density = DensityData()
         density.n, density.p = state_out.particle_n, state_out.particle_p
@@ -313,14 +339,17 @@ class Solver:
         for status in self.worker_status:
             self._launch(grid_kernels.advance_step_counter, 1, inputs=[status])
 
-    def build_grid(self, x: wp.array, kind: wp.array | None = None, ids: wp.array | None = None) -> None:
+    def build_grid(self, x: wp.array, kind: wp.array | None = None, ids: wp.array | None = None,
+                   count: int | None = None) -> None:
         """Check and bin the particles, then build the neighbour structure on the device.
 
         Leaves ``sorted_index`` holding the cell order of the slots (dense grid); the step then
-        gathers the particles into that order.
+        gathers the particles into that order. ``count``: bin and sort only the leading slots (the
+        step's fluid, in the split layout); by default every particle, in any slot order
+        (diagnostics).
         """
         m = self.model
-        n = m.particle_count
+        n = m.particle_count if count is None else count
         kind = m.particle_kind if kind is None else kind
         ids = self.identity if ids is None else ids
         self._launch(grid_kernels.bin_particles, n,
@@ -329,7 +358,7 @@ class Solver:
         if self.search == "all-pairs":
             return
         if self.grid == "dense":
-            self._call(self.sort_keys)
+            self._call(lambda: self.sort_keys(n))
             if m.device.is_cuda:  # a binary search per row, then one per cell within its row
                 cells_x = m.grid_dims[0]
                 self._launch(grid_kernels.row_bounds, m.row_count + 1,
@@ -343,22 +372,30 @@ class Solver:
         else:
             self._call(lambda: self.hash_grid.build(x, m.cell_size))
 
-    def sort_keys(self) -> None:
+    def _pack_insertion_sort(self, count: int):
+        return wp.launch(grid_kernels.sort_nearly_sorted, 1, device=self.model.device, record_cmd=True,
+                         inputs=[self.cell_key, self.sorted_index, count, min(INSERTION_BUDGET * count, 2**30),
+                                 self._over_budget])
+
+    def sort_keys(self, count: int | None = None) -> None:
         """Sort the slots stably by their binned keys (dense grid).
 
         CUDA: a radix sort over only the bits a key can have (bins and the sentinel): fewer
         passes. CPU: an insertion sort first, since the keys come nearly sorted (the particles are
         in the last step's cell order; 0.05 against 0.2 ms for dam_break_2d's 9,354 particles),
         and the radix sort only where that ran over its budget of moves (the first step). Both
-        give the one stable order.
+        give the one stable order. ``count``: the leading slots to sort (default ``sort_count``,
+        the step's: the fluid in the split layout).
         """
         m = self.model
+        count = self.sort_count if count is None else int(count)
         if self._insertion_sort is not None:
-            self._insertion_sort.launch()
+            cmd = self._insertion_sort if count == self.sort_count else self._pack_insertion_sort(count)
+            cmd.launch()
             if not self._over_budget.numpy()[0]:
                 return
         end_bit = max(1, int(m.bin_count).bit_length())
-        wp.utils.radix_sort_pairs(self.cell_key, self.sorted_index, m.particle_count, 0, end_bit)
+        wp.utils.radix_sort_pairs(self.cell_key, self.sorted_index, count, 0, end_bit)
 
     def gather(self, name: str, x: wp.array, data, kind: wp.array | None = None, cell_order: bool = False) -> None:
         """Launch neighbour pass ``name`` over positions x (a grid for x must have been built).
@@ -370,19 +407,31 @@ class Solver:
         kind = m.particle_kind if kind is None else kind
         g = self.neighbor_grid
         g.in_cell_order = 1 if cell_order else 0
-        dim = m.cell_count * g.cell_lanes if self.search == "cell-loop" else m.particle_count
+        # The step's passes read the split layout; a pass over fluid targets then needs only the
+        # fluid's slots (they come first).
+        g.split = 1 if cell_order and self.split else 0
+        dim = m.particle_count
+        if self.search == "cell-loop":
+            dim = m.cell_count * g.cell_lanes
+        elif g.split and _TARGETS[name.split(":")[0]] == MASK_FLUID:
+            dim = m.fluid_count
+        # Walls cost a fraction of a fluid particle (their static part is summed once): on the
+        # CPU each worker takes its share of the fluid and its share of the walls.
+        split_at = m.fluid_count if g.split and self.search != "cell-loop" and dim > m.fluid_count else None
         lanes = g.particle_lanes
         if lanes > 1:  # never with the lists (set_particle_lanes)
-            self._run(self.kernels[name], dim * lanes, [g, x, kind, m.constants, data])
-            self._run(self.kernels[name + ":combine"], dim, [g, x, kind, m.constants, data])
+            self._run(self.kernels[name], dim * lanes, [g, x, kind, m.constants, data],
+                      split_at and split_at * lanes)
+            self._run(self.kernels[name + ":combine"], dim, [g, x, kind, m.constants, data], split_at)
         else:
-            self._run(self.kernels[name], dim, [g, x, kind, m.constants, data])
+            self._run(self.kernels[name], dim, [g, x, kind, m.constants, data], split_at)
 
-    def _run(self, kernel, dim: int, inputs: list) -> None:
+    def _run(self, kernel, dim: int, inputs: list, split_at: int | None = None) -> None:
         """Launch a pass kernel (threads numbered first + t * stride), split over the worker
-        threads on the CPU: contiguous ranges of particles, or every workers-th cube for the cell
-        loop (cubes hold their particles unevenly). Each worker raises its flags in its own status
-        array (see read_status)."""
+        threads on the CPU: contiguous ranges of particles (of [0, split_at) and of
+        [split_at, dim) each, if given), or every workers-th cube for the cell loop (cubes hold
+        their particles unevenly). Each worker raises its flags in its own status array (see
+        read_status)."""
         data = inputs[-1]
         flags = getattr(data, "status", None)
 
@@ -391,40 +440,55 @@ class Solver:
                 data.status = self.worker_status[w]
             return [*inputs, first, stride], ()
 
-        self._launch_ranges(kernel, dim, args, strided=self.search == "cell-loop", block_dim=self.block_dim)
+        self._launch_ranges(kernel, dim, args, strided=self.search == "cell-loop", block_dim=self.block_dim,
+                            split_at=split_at)
         if flags is not None:
             data.status = flags
 
-    def _launch_ranges(self, kernel, dim: int, args, strided: bool = False, block_dim: int = 256) -> None:
+    def _launch_ranges(self, kernel, dim: int, args, strided: bool = False, block_dim: int = 256,
+                       split_at: int | None = None) -> None:
         """Launch a kernel whose thread t handles item first + t * stride, split on the CPU into one
-        range per worker: contiguous (stride 1), or with ``strided`` every workers-th item.
-        ``args(worker, first, stride)`` gives (inputs, outputs) and is called just before that
-        worker's launch is packed. (Binning is not split: at 9k particles the second range starts
-        too late to gain anything.)"""
+        range per worker: contiguous (stride 1), or with ``strided`` every workers-th item; with
+        ``split_at``, a range of [0, split_at) and one of [split_at, dim) per worker, run one
+        after the other. ``args(worker, first, stride)`` gives (inputs, outputs) and is called just
+        before that worker's launch is packed. (Binning is not split: at 9k particles the second
+        range starts too late to gain anything.)"""
         workers = self.workers
         if workers == 1 or dim < 2 * workers:
             self._launch(kernel, dim, *args(0, 0, 1), block_dim=block_dim)
             return
+        ranges = [[] for _ in range(workers)]
         if strided:
-            ranges = [(w, workers, len(range(w, dim, workers))) for w in range(workers)]
+            for w in range(workers):
+                ranges[w].append((w, workers, len(range(w, dim, workers))))
         else:
-            bounds = [dim * w // workers for w in range(workers + 1)]
-            ranges = [(bounds[w], 1, bounds[w + 1] - bounds[w]) for w in range(workers)]
+            for lo, hi in ((0, split_at), (split_at, dim)) if split_at else ((0, dim),):
+                bounds = [lo + (hi - lo) * w // workers for w in range(workers + 1)]
+                for w in range(workers):
+                    ranges[w].append((bounds[w], 1, bounds[w + 1] - bounds[w]))
         launches = []
-        for w, (first, stride, count) in enumerate(ranges):
-            inputs, outputs = args(w, first, stride)
-            launches.append(wp.launch(kernel, dim=count, device=self.model.device,
-                                      inputs=inputs, outputs=list(outputs), record_cmd=True))
+        for w, parts in enumerate(ranges):
+            cmds = []
+            for first, stride, count in parts:
+                inputs, outputs = args(w, first, stride)
+                if count > 0:
+                    cmds.append(wp.launch(kernel, dim=count, device=self.model.device,
+                                          inputs=inputs, outputs=list(outputs), record_cmd=True))
+            launches.append(cmds)
         self._call(self._run_together(launches))
 
     def _run_together(self, launches):
-        """A call that runs packed CPU launches at once: the first on this thread (a launch releases
-        Python's lock too), the others on the worker pool."""
+        """A call that runs each worker's packed CPU launches, the workers at once: the first's on
+        this thread (a launch releases Python's lock too), the others' on the worker pool."""
         pool = self._pool
 
+        def run_all(cmds):
+            for cmd in cmds:
+                cmd.launch()
+
         def run():
-            jobs = [pool.submit(cmd.launch) for cmd in launches[1:]]
-            launches[0].launch()
+            jobs = [pool.submit(run_all, cmds) for cmds in launches[1:]]
+            run_all(launches[0])
             for job in jobs:
                 job.result()
 

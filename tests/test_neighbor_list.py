@@ -62,29 +62,43 @@ def list_of(sim, i):
     return index[i * g.list_capacity: i * g.list_capacity + count]
 
 
+def reading_order(sim):
+    """Each slot's place in the order the grid loop reads a stencil: by row of the sort (from the
+    last step's sorted fluid keys and the model's wall and dummy keys), within a row the fluid
+    before the walls and dummies, then by slot."""
+    m = sim.model
+    nf = m.fluid_count
+    keys = np.concatenate([sim.solver.cell_key.numpy()[:nf], m.static_keys])
+    row = keys // (m.grid_dims[0] * m.x_bins)
+    slot = np.arange(m.particle_count)
+    return (row * 2 + (slot >= nf)) * m.particle_count + slot
+
+
 def assert_lists_hold(sim, x, radius, kinds_kept):
     """Each fluid slot's list is every other slot of a kept kind within radius of it (float64
     brute force; pairs within 1e-5 of the radius left out, float32 may round them either way),
-    in slot order."""
+    in the grid loop's reading order."""
     kind = sim.state.particle_kind.numpy()
     fluid = np.flatnonzero(kind == FLUID)
     assert fluid.size > 0
+    order = reading_order(sim)
     for i in fluid:
         r2 = ((x - x[i]) ** 2).sum(axis=1)
         r2[i] = np.inf
         sure = np.abs(r2 - radius**2) > 1e-5 * radius**2
         want = np.flatnonzero((r2 < radius**2) & sure & np.isin(kind, kinds_kept))
         got = list_of(sim, i)
-        assert np.all(np.diff(got) > 0), "the list is in slot order"
-        np.testing.assert_array_equal(got[sure[got]], want)
+        assert np.all(np.diff(order[got]) > 0), "the list is in the grid's reading order"
+        np.testing.assert_array_equal(np.sort(got[sure[got]]), want)
 
 
 @pytest.mark.parametrize("layout", ["slot-major", "particle-major"])
 def test_lists_hold_exactly_the_neighbours_within_re(layout, device):
     """After a step, a fluid slot's list is every present particle within re of it at the
-    temporary positions r* (what density, P_min and the gradient sum over), in slot order, in
-    either layout. Walls hold no list."""
-    sim = run(scene_3d(), device, 5, True, layout=layout)
+    temporary positions r* (what density, P_min and the gradient sum over), in the grid's
+    reading order, in either layout. Walls hold no list."""
+    sim = run(scene_3d(), device, 4, True, layout=layout)
+    sim.step(1, check=False)  # the checks would bin the particles again: keep the step's keys
     assert sim.solver.list_layout == layout
     assert_lists_hold(sim, sim.solver.x_star.numpy().astype(np.float64), sim.model.re, [FLUID, WALL, DUMMY])
 

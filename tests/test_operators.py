@@ -52,7 +52,9 @@ def make_solver(dim, grid, search, device, gradient="symmetric", seed=1):
     pos, vel, kinds = random_particles(dim, l0, n_side, seed)
     model = mpswarp.Model(scene, device=device, particles=Particles(pos.astype(np.float32), vel.astype(np.float32), kinds),
                           row_split=row_split)
-    return mpswarp.Solver(model), pos.astype(np.float32).astype(np.float64), vel.astype(np.float32).astype(np.float64), kinds
+    order = model.initial_id  # the model's slot layout: walls and dummies in cell order
+    return (mpswarp.Solver(model), pos[order].astype(np.float32).astype(np.float64),
+            vel[order].astype(np.float32).astype(np.float64), kinds[order])
 
 
 def brute_force(pos, kinds, re, mask_j):

@@ -104,7 +104,7 @@ def test_sort_gives_numpy_stable_order(order, device):
         rng.shuffle(keys)
     solver.cell_key.assign(np.concatenate([keys, np.zeros(n, np.int32)]))
     solver.sorted_index.assign(np.concatenate([np.arange(n, dtype=np.int32), np.zeros(n, np.int32)]))
-    solver.sort_keys()
+    solver.sort_keys(n)
     ref = np.argsort(keys, kind="stable")
     np.testing.assert_array_equal(solver.sorted_index.numpy()[:n], ref)
     np.testing.assert_array_equal(solver.cell_key.numpy()[:n], keys[ref])
