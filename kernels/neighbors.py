@@ -471,6 +471,23 @@ def _make_kernel(spec, grid, search, module):
     elif search == "cell-loop":
         if grid != "dense":
             raise ValueError("the cell loop walks the cells of the dense grid: use grid = 'dense'")
+        walls_are_targets = (int(targets) & ~int(MASK_FLUID)) != 0
+
+        @wp.func
+        def walk_cube(
+            g: NeighborGrid, x: wp.array[wp.vec3], kind: wp.array[wp.int32], c: Constants,
+            d: data_type, cell: int, t: int, part: int,
+        ):
+            o = part * g.part_stride
+            k = g.bin_start[o + cell * g.x_bins] + t - cell * g.cell_lanes
+            end = g.bin_start[o + (cell + 1) * g.x_bins]
+            while k < end:
+                i = k
+                if g.in_cell_order == 0:
+                    i = g.sorted_index[k]
+                if in_mask(kind[i], targets):
+                    finish(c, d, i, x[i], process(g, x, kind, c, d, i, 0, 1))
+                k += g.cell_lanes
 
         @wp.kernel(module=module, name=name)
         def kernel(
@@ -483,17 +500,11 @@ def _make_kernel(spec, grid, search, module):
             # The split layout's cubes hold fluid and static particles in two spans.
             t = first + wp.tid() * stride
             cell = t // g.cell_lanes
-            for part in range(g.static_pass, 1 + g.split):
-                o = part * g.part_stride
-                k = g.bin_start[o + cell * g.x_bins] + t - cell * g.cell_lanes
-                end = g.bin_start[o + (cell + 1) * g.x_bins]
-                while k < end:
-                    i = k
-                    if g.in_cell_order == 0:
-                        i = g.sorted_index[k]
-                    if in_mask(kind[i], targets):
-                        finish(c, d, i, x[i], process(g, x, kind, c, d, i, 0, 1))
-                    k += g.cell_lanes
+            if g.static_pass == 0:
+                walk_cube(g, x, kind, c, d, cell, t, 0)
+            if wp.static(walls_are_targets):  # else the static span holds no target
+                if g.split != 0:
+                    walk_cube(g, x, kind, c, d, cell, t, 1)
 
     else:
         raise ValueError(f"unknown search {search!r}; expected one of {SEARCHES}")
