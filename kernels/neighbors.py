@@ -103,6 +103,8 @@ class NeighborGrid:
     # move); the step's density pass adds the fluid's part to it (static_pass = 1: summing it).
     static_n: wp.array[float]
     static_pass: int
+    # 1 for each cell with a wall or dummy among its 3^d: a particle elsewhere reads no static span.
+    static_near: wp.array[wp.int32]
 
 
 class PassSpec:
@@ -256,6 +258,16 @@ def fluid_near(g: NeighborGrid, xi: wp.vec3) -> bool:
     return False
 
 
+@wp.func
+def statics_near(g: NeighborGrid, q: wp.vec3) -> bool:
+    """Whether a wall or dummy lies in the 3^d cells around q (cell units): the split layout's
+    static spans within reach (at most one cell side) of q can hold a particle only then."""
+    cx = wp.clamp(int(wp.floor(q[0])), 0, g.dims[0] - 1)
+    cy = wp.clamp(int(wp.floor(q[1])), 0, g.dims[1] - 1)
+    cz = wp.clamp(int(wp.floor(q[2])), 0, g.dims[2] - 1)
+    return g.static_near[(cz * g.dims[1] + cy) * g.dims[0] + cx] != 0
+
+
 def _make_reach(reach):
     """How far from i the pass looks for neighbours' build positions [m] (``PassSpec.reach``):
     for the particles binned at this step's build, and for the split layout's walls and dummies,
@@ -326,6 +338,9 @@ def _make_process(spec, grid):
                         parts = 1
                         if lane == 0:
                             acc = acc + g.static_n[i]
+            if parts > 1 and first_part == 0:
+                if not statics_near(g, q):  # most of the fluid: one span per row
+                    parts = 1
             r = int(0)  # rows in turn: lane l of a particle's lanes reads rows l, l + lanes, ...
             for kz in range(rows[2], rows[3] + 1):
                 for ky in range(rows[0], rows[1] + 1):
@@ -605,6 +620,9 @@ def _make_record_kernel(spec, module):
                     rows = wp.vec4i(0, -1, 0, -1)  # no row: n = init
                 elif g.split != 0:  # as process: the static part summed once, then the fluid
                     acc = acc + g.static_n[i]
+                    parts = 1
+            elif parts > 1:
+                if not statics_near(g, q):
                     parts = 1
             base = i * g.list_stride_i
             count = int(0)

@@ -230,6 +230,21 @@ class Model:
         and the end (particle_count) last."""
         return (self.fluid_count + np.searchsorted(self.static_keys, np.arange(self.bin_count + 1))).astype(np.int32)
 
+    def static_near_cells(self) -> np.ndarray:
+        """1 for each cell (x fastest) with a wall or dummy in its 3^d cells, else 0."""
+        bins_x = self.grid_dims[0] * self.x_bins
+        row, bx = np.divmod(self.static_keys.astype(np.int64), bins_x)
+        rz, ry = np.divmod(row, self.row_dims[0])
+        nx, ny, nz = self.grid_dims
+        occupied = np.zeros((nz + 2, ny + 2, nx + 2), dtype=bool)
+        occupied[rz // self.row_split_yz[1] + 1, ry // self.row_split_yz[0] + 1, bx // self.x_bins + 1] = True
+        near = np.zeros((nz, ny, nx), dtype=bool)
+        for dz in range(3):
+            for dy in range(3):
+                for dx in range(3):
+                    near |= occupied[dz: dz + nz, dy: dy + ny, dx: dx + nx]
+        return near.ravel().astype(np.int32)
+
     def _check_capacity(self, total: int, fluid: int) -> None:
         if fluid == 0:
             raise SceneError("fluid", "the fluid blocks hold no lattice site (smaller than l0?)")

@@ -145,6 +145,8 @@ class Solver:
         self.set_neighbor_list(True if neighbor_list is None else neighbor_list)
         self.set_particle_lanes(1)
         g.static_n = wp.zeros(n if self.split else 1, dtype=float, device=dev)
+        g.static_near = wp.array(model.static_near_cells() if self.split else np.zeros(1, np.int32),
+                                 dtype=wp.int32, device=dev)
         if self.split:
             self._sum_static_density()
 
