@@ -4,7 +4,8 @@
   stencil clipped to reach by x-slabs, neighbour lists recorded by the density pass for the
   passes after it, whole step (grid build included) captured in a CUDA graph and replayed,
   flags read once per frame; also with the other row split across y and z (whole or half
-  cells), 8 slabs per cell, the other list layout, 128 threads per block, without the lists
+  cells), 8 slabs per cell, the other list layout, 128 threads per block, the split layout
+  (walls and dummies in fixed slots, only the fluid sorted: the CPU's default), without the lists
   (every pass reads the grid) and with whole cubes (x_bins = 1, the seed's stencil, no lists);
   from rest, and production, no lists and baseline again in mid-flow;
 - baseline: wp.HashGrid queries in original particle order, one thread per particle, kernels
@@ -125,6 +126,7 @@ def main():
         ("production, 8 slabs per cell (x_bins = 8)", dict(x_bins=8), None),
         ("production, lists particle-major", {}, lambda sim: sim.set_neighbor_list(True, "particle-major")),
         ("production, 128 threads per block", {}, lambda sim: setattr(sim.solver, "block_dim", 128)),
+        ("production, split layout (only the fluid sorted each step)", dict(split_layout=True), None),
         no_lists,
         (f"without lists, {other_split} rows per cell", dict(row_split=other_split, neighbor_list=False), None),
         ("whole cubes (x_bins = 1: the seed's stencil, no lists)", dict(x_bins=1, neighbor_list=False), None),

@@ -73,6 +73,8 @@ class Simulation:
         neighbor_list: Record neighbour lists in the density pass for the passes after it, in the
             dense particle loop (default True; results do not depend on it: see
             :meth:`Solver.set_neighbor_list`).
+        split_layout: Sort only the fluid each step, walls and dummies in fixed slots (default:
+            on the CPU device, off on CUDA; see :class:`Solver`).
 
     Example:
         >>> sim = Simulation("dam_break_2d", device="cpu")
@@ -83,12 +85,13 @@ class Simulation:
     def __init__(self, scene: Scene | str | Path | None = None, device: str | None = None,
                  grid: str | None = None, search: str | None = None, use_graph: bool | None = None,
                  particles: Particles | None = None, x_bins: int | None = None,
-                 workers: int | None = None, neighbor_list: bool | None = None, row_split: int | None = None):
+                 workers: int | None = None, neighbor_list: bool | None = None, row_split: int | None = None,
+                 split_layout: bool | None = None):
         self.scene = resolve_scene(scene)
         self.model = Model(self.scene, device, particles=particles, x_bins=x_bins, row_split=row_split,
                            search=search)
         self.solver = Solver(self.model, grid=grid, search=search, workers=workers,
-                             neighbor_list=neighbor_list)
+                             neighbor_list=neighbor_list, split_layout=split_layout)
         self.device = self.model.device
         self.dt = self.model.dt
         self._states = [self.model.state(), self.model.state()]

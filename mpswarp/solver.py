@@ -62,13 +62,18 @@ class Solver:
             results do not depend on the number (every particle's sums run in the same order).
         neighbor_list: Record neighbour lists in the density pass (default True; see
             :meth:`set_neighbor_list`).
+        split_layout: Dense grid: keep the walls and dummies in fixed slots after the fluid and
+            sort only the fluid each step (see ``kernels/neighbors.py``); otherwise every particle
+            is sorted each step and a row is one span. Default: on for the CPU device, off on
+            CUDA (``benchmarks/gpu_step.py`` compares). The results differ only by summation order.
 
     Everything is allocated here, nothing in :meth:`step`, so that a step can be captured in a
     CUDA graph.
     """
 
     def __init__(self, model: Model, grid: str | None = None, search: str | None = None,
-                 workers: int | None = None, neighbor_list: bool | None = None):
+                 workers: int | None = None, neighbor_list: bool | None = None,
+                 split_layout: bool | None = None):
         self.model = model
         num = model.scene.numerics
         self.grid = grid or num.grid
@@ -102,7 +107,10 @@ class Solver:
         self._over_budget = wp.zeros(1, dtype=wp.int32, device=dev)
         # The CPU's sort (sort_keys), packed once.
         self.reorder = self.grid == "dense" and self.search != "all-pairs"
-        self.sort_count = model.fluid_count if self.reorder else n  # the slots the step sorts
+        # The split layout: walls and dummies keep their slots (the model's cell order) in every
+        # buffer, and each step bins, sorts and gathers the fluid only (slots [0, fluid_count)).
+        self.split = self.reorder and (not dev.is_cuda if split_layout is None else bool(split_layout))
+        self.sort_count = model.fluid_count if self.split else n  # the slots the step sorts
         self._insertion_sort = None if dev.is_cuda else self._pack_insertion_sort(self.sort_count)
         self._programs = {}  # CPU: recorded steps by (state_in, state_out, dt)
         self._recording = None
@@ -114,9 +122,6 @@ class Solver:
                                               for _ in range(self.workers - 1)]
         self.identity = wp.array(np.arange(n, dtype=np.int32), dtype=wp.int32, device=dev)
         # The dense grid sorts the particles into cell order every step (coalesced neighbour reads).
-        # The split layout: walls and dummies keep their slots (the model's cell order) in every
-        # buffer, and each step bins, sorts and gathers the fluid only (slots [0, fluid_count)).
-        self.split = self.reorder
         self.x_sorted = wp.array(model.initial_x, dtype=wp.vec3, device=dev) if self.reorder else \
             wp.zeros(1, dtype=wp.vec3, device=dev)
         self.u_sorted = wp.zeros(n if self.reorder else 1, dtype=wp.vec3, device=dev)

@@ -57,14 +57,17 @@ def test_the_layout_holds_the_scenes_particles_with_walls_in_cell_order(case, de
     np.testing.assert_array_equal(sim.particle_positions()[nf:], p.positions[nf:, : m.dimension])
 
 
+@pytest.mark.parametrize("split", [True, False])
 @pytest.mark.parametrize("lists", [True, False])
 @pytest.mark.parametrize("case", ["2d", "3d"])
-def test_step_number_density_is_the_brute_force_sum(case, lists, device):
-    """The step's n* of every fluid particle and of every wall it sums (the walls' part from
-    walls and dummies summed once, the fluid's every step) is the float64 sum of w over every
-    present particle within re at r*, with and without the neighbour lists."""
+def test_step_number_density_is_the_brute_force_sum(case, lists, split, device):
+    """The step's n* of every fluid particle and of every wall it sums (in the split layout the
+    walls' part from walls and dummies summed once, the fluid's every step) is the float64 sum
+    of w over every present particle within re at r*, with and without the neighbour lists, in
+    either layout."""
     scene = scenes()[case]
-    sim = mpswarp.Simulation(scene, device=device, neighbor_list=lists)
+    sim = mpswarp.Simulation(scene, device=device, neighbor_list=lists, split_layout=split)
+    assert sim.solver.split == split
     sim.step(6)
     m = sim.model
     x = sim.solver.x_star.numpy().astype(np.float64)
@@ -84,3 +87,19 @@ def test_step_number_density_is_the_brute_force_sum(case, lists, device):
         ok[i] = False
         ref[t] = (m.re / np.maximum(r[ok], r_cap) - 1.0).sum()
     np.testing.assert_allclose(n[targets], ref, rtol=2e-5)
+
+
+@pytest.mark.parametrize("case", ["2d", "3d"])
+def test_the_layouts_change_only_the_summation_order(case, device):
+    """Sorting every particle each step (CUDA's default) and only the fluid (the CPU's) give the
+    same run to float32 rounding after 40 steps, lists on and off."""
+    scene = scenes()[case]
+    runs = {}
+    for split in (True, False):
+        for lists in (True, False):
+            sim = mpswarp.Simulation(scene, device=device, neighbor_list=lists, split_layout=split)
+            sim.step(40)
+            runs[split, lists] = sim.particle_positions()
+    assert np.array_equal(runs[True, True], runs[True, False])
+    assert np.array_equal(runs[False, True], runs[False, False])
+    assert 0.0 < np.abs(runs[True, True] - runs[False, True]).max() < 1e-4 * scene.l0

@@ -63,14 +63,16 @@ def list_of(sim, i):
 
 
 def reading_order(sim):
-    """Each slot's place in the order the grid loop reads a stencil: by row of the sort (from the
-    last step's sorted fluid keys and the model's wall and dummy keys), within a row the fluid
-    before the walls and dummies, then by slot."""
+    """Each slot's place in the order the grid loop reads a stencil. In the split layout: by row
+    of the sort (from the last step's sorted fluid keys and the model's wall and dummy keys),
+    within a row the fluid before the walls and dummies, then by slot; otherwise by slot."""
     m = sim.model
     nf = m.fluid_count
+    slot = np.arange(m.particle_count)
+    if not sim.solver.split:  # every particle sorted together: a row is one span
+        return slot
     keys = np.concatenate([sim.solver.cell_key.numpy()[:nf], m.static_keys])
     row = keys // (m.grid_dims[0] * m.x_bins)
-    slot = np.arange(m.particle_count)
     return (row * 2 + (slot >= nf)) * m.particle_count + slot
 
 
