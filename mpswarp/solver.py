@@ -11,13 +11,13 @@ import warp as wp
 from .kernels import grid as grid_kernels
 from .kernels import integrate
 from .kernels.common import (
+    MASK_FLUID,
     STATUS_ESCAPED_COUNT,
     STATUS_MARGIN_COUNT,
     STATUS_NAN_COUNT,
     STATUS_SIZE,
     STATUS_STEP,
 )
-from .kernels.common import MASK_FLUID
 from .kernels.neighbors import PASSES, neighbor_kernels
 from .kernels.passes import (
     CollisionData,
@@ -105,12 +105,12 @@ class Solver:
         self.row_start = wp.zeros(model.row_count + 1 if dev.is_cuda else 1, dtype=wp.int32, device=dev)
         self.status = wp.array(_STATUS_INIT, dtype=wp.int32, device=dev)
         self._over_budget = wp.zeros(1, dtype=wp.int32, device=dev)
-        # The CPU's sort (sort_keys), packed once.
         self.reorder = self.grid == "dense" and self.search != "all-pairs"
         # The split layout: walls and dummies keep their slots (the model's cell order) in every
         # buffer, and each step bins, sorts and gathers the fluid only (slots [0, fluid_count)).
         self.split = self.reorder and (not dev.is_cuda if split_layout is None else bool(split_layout))
         self.sort_count = model.fluid_count if self.split else n  # the slots the step sorts
+        # The CPU's sort (sort_keys), packed once.
         self._insertion_sort = None if dev.is_cuda else self._pack_insertion_sort(self.sort_count)
         self._programs = {}  # CPU: recorded steps by (state_in, state_out, dt)
         self._recording = None
@@ -183,9 +183,9 @@ class Solver:
         """Record neighbour lists in the density pass (default on) for the dense particle loop.
 
         The density pass sums over the grid's stencil at r* as usual and lists, for each fluid
-        particle, the j it summed, in the order it read them; P_min and the gradient, at the same r*, and the
-        collision model (whose pairs provably lie in it, see ``kernels/neighbors.py``) then read
-        that list (on the 3D lattice 32 entries instead of the stencil's 170 candidates). Their
+        particle, the j it summed, in the order it read them; P_min and the gradient, at the same
+        r*, and the collision model (whose pairs provably lie in it, see ``kernels/neighbors.py``)
+        then read that list (on the 3D lattice 32 entries instead of the stencil's 170 candidates). Their
         sums are bit for bit the grid loop's (same pairs, same order). The capacity is fixed
         (``Model.list_capacity``, 1.6x a lattice neighbourhood); a particle with more neighbours
         reads the grid instead, so nothing is ever dropped. Binning also marks the cells that hold
@@ -505,7 +505,7 @@ class Solver:
     def count_neighbors(self, x: wp.array) -> np.ndarray:
         """Neighbours within re of every particle (dummies included), with a fresh grid.
 
-        x is in the scene's particle order, with the model's initial kinds.
+        x is in the model's slot layout (as ``Model.initial_x``), with the model's initial kinds.
         """
         self.build_grid(x)
         data = CountData()
