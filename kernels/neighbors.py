@@ -14,12 +14,14 @@ neighbour sources and one of two loop orders:
   reads 170 candidates instead of the 27 whole cubes' 315, for 31 neighbours within re;
 - ``hash``: Warp's ``wp.HashGrid`` with the same cell side.
 
-The step runs the dense grid on a split layout (``NeighborGrid.split``): the walls and dummies,
-which never move, keep fixed slots after the fluid's, in cell order from the model on, with bin
-starts of their own built once; each step bins, sorts and gathers only the fluid. A row is read as
-its fluid span, then its static span, and the static span is clipped at re (padded) instead of
-re + 0.2 l0, since its particles cannot have drifted since a build. A wall's number density
-from the other walls and the dummies is summed once; the step adds the fluid's part.
+With the split layout (``NeighborGrid.split``, the CPU's default) the step's dense grid keeps the
+walls and dummies, which never move, in fixed slots after the fluid's, in cell order from the
+model on, with bin starts of their own built once; each step bins, sorts and gathers only the
+fluid. A row is read as its fluid span, then its static span, and the static span is clipped at
+re (padded) instead of re + 0.2 l0, since its particles cannot have drifted since a build; a
+particle with no static particle in its 3^d cells reads no static span. A wall's number density
+from the other walls and the dummies is summed once; the step adds the fluid's part. Without it
+(CUDA's default) every particle is sorted each step and a row is one span.
 
 Loop orders: ``particle-loop`` (the textbook's: one thread per particle, which finds its cube and
 loops over the neighbouring cubes) and ``cell-loop`` (the seed's proposal: for each cube, for each
