@@ -532,9 +532,10 @@ def _make_list_kernel(spec, module):
     """Pass ``spec`` over the neighbour lists that the density pass recorded.
 
     A list holds, in the grid loop's reading order, the j within re of i at r*. P_min and the
-    gradient read r*, so these are exactly the j they sum; the collision pass reads the corrected positions, each
-    within 0.4 l0 of r* (both within the 0.2 l0 margin of the build), so its pairs, closer than
-    the collision distance (< l0) there, are closer than l0 + 0.8 l0 < re at r*: in the list.
+    gradient read r*, so these are exactly the j they sum; the collision pass reads the corrected
+    positions, each within 0.4 l0 of r* (both within the 0.2 l0 margin of the build), so its
+    pairs, closer than the collision distance (< l0) there, are closer than l0 + 0.8 l0 < re at
+    r*: in the list.
     Either way the sums are the grid loop's, bit for bit. A particle whose list overflowed
     reads the grid.
     """
@@ -631,7 +632,8 @@ def _make_record_kernel(spec, module):
             for kz in range(rows[2], rows[3] + 1):
                 for ky in range(rows[0], rows[1] + 1):
                     bins = row_bins(g, q, rc, ky, kz)
-                    acc, count = record_span(g, c, d, x, kind, i, xi, listed, base, part_span(g, 0, bins), acc, count)
+                    acc, count = record_span(g, c, d, x, kind, i, xi, listed, base, part_span(g, 0, bins),
+                                             acc, count)
                     if parts > 1:
                         bins = row_bins(g, q, rs, ky, kz)
                         acc, count = record_span(g, c, d, x, kind, i, xi, listed, base, part_span(g, 1, bins),

@@ -260,9 +260,9 @@ class Simulation:
 
     def particle_pressures(self) -> np.ndarray:
         """(N,) pressures of all particles in the scene's order (dummies: 0) [Pa]."""
-        ids = self._slot_ids()
-        p = self._by_id(self.state.particle_p, ids)
-        p[self._by_id(self.state.particle_kind, ids) == DUMMY] = 0.0
+        p = self._by_id(self.state.particle_p)
+        m = self.model
+        p[m.initial_id[m.initial_kind == DUMMY]] = 0.0  # dummies stay dummies: the model's ids
         return p
 
     def device_fluid_positions(self) -> wp.array:
