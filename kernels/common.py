@@ -37,6 +37,13 @@ STATUS_SIZE = 10
 # particles long before they get this close.
 COINCIDENT_FRACTION = 1.0e-6
 
+# The neighbour lists hold the pairs within re + this x l0 at r*, so that the next step's
+# viscosity pass, at positions that moved by the pressure correction (and collisions) since,
+# can read them too: valid while no particle moved more than half of it (a step in which one
+# did reads the grid instead). dam_break_3d at l0 = 0.01 m: a step's largest move is 0.011 l0 in
+# the median step and 0.086 l0 at most; 7.6 % of its steps move one more than 0.025 l0.
+LIST_SKIN = 0.05
+
 
 @wp.struct
 class Constants:
@@ -63,6 +70,9 @@ class Constants:
     collision_reach: float  # collision distance + 0.2 l0: how far the collision pass must look [m]
     restitution: float
     margin2: float  # (0.2 l0)^2: the displacement a step may make before the grid is stale
+    list_reach: float  # re + LIST_SKIN l0: the pairs the neighbour lists hold [m]
+    list_reach2: float
+    list_drift2: float  # (LIST_SKIN l0 / 2)^2: a move beyond it since r* makes the lists stale
     box_lo: wp.vec3
     box_hi: wp.vec3
 

@@ -22,6 +22,7 @@ wp.set_module_options({"enable_backward": False})
 @wp.kernel
 def bin_particles(
     x: wp.array[wp.vec3],
+    x_rest: wp.array[wp.vec3],
     c: Constants,
     g: NeighborGrid,
     sentinel: int,
@@ -33,14 +34,18 @@ def bin_particles(
 ):
     """Check each fluid particle (NaN, outside the box), retire it if so, and key it by cell.
 
+    A fluid particle is binned at x, the others (which no pass moves) at ``x_rest``: the step
+    bins its prediction r*, which it writes for the fluid only.
+
     The key orders by row across y and z (a cell's share of ``g.row_scale`` rows per axis) and,
     along the row, by x-slab (``g.x_bins`` per cell): key = row * dims_x * x_bins + slab, so that
     a row is one run of keys.
     """
     i = wp.tid()
     k = kind[i]
-    xi = x[i]
+    xi = x_rest[i]
     if k == FLUID:
+        xi = x[i]
         finite = wp.isfinite(xi)
         inside = (
             xi[0] >= c.box_lo[0] and xi[0] <= c.box_hi[0]
@@ -201,6 +206,7 @@ def permute_to_cells(
     order: wp.array[wp.int32],
     x: wp.array[wp.vec3],
     u: wp.array[wp.vec3],
+    x_rest: wp.array[wp.vec3],
     kind: wp.array[wp.int32],
     ids: wp.array[wp.int32],
     first: int,
@@ -217,21 +223,23 @@ def permute_to_cells(
 ):
     """Gather the particles into cell order, so that a cell's neighbours are contiguous in memory.
 
-    Particles that no pass moves (walls, dummies, retired) are written into the step's other
-    position and velocity buffers too (at rest), since their slots change with every sort.
-    Thread t fills slot first + t.
+    A fluid particle takes its x and u; the particles that no pass moves (walls, dummies and
+    retired fluid: those binning just retired keep their position before the step, ``x_rest``)
+    are written into the step's other position and velocity buffers too, at rest, since their
+    slots change with every sort. Thread t fills slot first + t.
     """
     k = first + wp.tid()
     src = order[k]
-    xk = x[src]
     kk = kind[src]
-    x_sorted[k] = xk
     kind_sorted[k] = kk
     ids_sorted[k] = ids[src]
     if kk == FLUID:
+        x_sorted[k] = x[src]
         u_sorted[k] = u[src]
     else:
+        xk = x_rest[src]
         zero = wp.vec3(0.0)
+        x_sorted[k] = xk
         u_sorted[k] = zero
         x_fixed_a[k] = xk
         x_fixed_b[k] = xk

@@ -14,11 +14,19 @@ neighbour sources and one of two loop orders:
   reads 170 candidates instead of the 27 whole cubes' 315, for 31 neighbours within re;
 - ``hash``: Warp's ``wp.HashGrid`` with the same cell side.
 
+Where the grid is built: each step builds it once, at the temporary positions r*. The density,
+P_min and gradient passes run at those positions, so they read candidates within re (padded
+against the clip's rounding) only; the collision pass, at the corrected positions, within its
+distance + the 0.2 l0 margin; the next step's viscosity pass, at that step's start positions,
+within re + the margin (one cell side). With the neighbour lists (dense grid, particle loop) the
+density pass lists each fluid particle's neighbours within re + LIST_SKIN l0, and every other
+pass reads the lists (``_make_list_kernel`` says why they hold each pass's pairs).
+
 With the split layout (``NeighborGrid.split``, the CPU's default) the step's dense grid keeps the
 walls and dummies, which never move, in fixed slots after the fluid's, in cell order from the
 model on, with bin starts of their own built once; each step bins, sorts and gathers only the
 fluid. A row is read as its fluid span, then its static span, and the static span is clipped at
-re (padded) instead of re + 0.2 l0, since its particles cannot have drifted since a build; a
+re (padded) even where the fluid's needs the margin, since its particles never drift; a
 particle with no static particle in its 3^d cells reads no static span. A wall's number density
 from the other walls and the dummies is summed once; the step adds the fluid's part. Without it
 (CUDA's default) every particle is sorted each step and a row is one span.
@@ -81,11 +89,15 @@ class NeighborGrid:
     partial_v: wp.array[wp.vec3]
     partial_i: wp.array[wp.int32]
     # The step's neighbour lists (dense grid, particle loop, cell order): the density pass
-    # records each fluid particle's neighbours within re at r*, in the grid loop's reading
-    # order, for the passes at the same positions after it; entry k of slot i at
-    # list_index[i * list_stride_i + k * list_stride_k] (slot-major on a GPU: coalesced).
+    # records each fluid particle's neighbours within re + LIST_SKIN l0 at r*, in the grid loop's
+    # reading order, for the passes after it and the next step's viscosity pass; entry k of slot
+    # i at list_index[i * list_stride_i + k * list_stride_k] (slot-major on a GPU: coalesced).
     list_index: wp.array[wp.int32]
     list_count: wp.array[wp.int32]  # true count: above list_capacity the passes read the grid
+    # 1: a particle moved more than LIST_SKIN l0 / 2 since the lists' r* (or there are no lists
+    # yet): the viscosity pass reads the grid. Raised by the last passes of a step, cleared after
+    # the next step's viscosity pass.
+    list_stale: wp.array[wp.int32]
     list_capacity: int
     list_stride_i: int
     list_stride_k: int
@@ -125,9 +137,9 @@ class PassSpec:
         self.combine = combine
         # How far from i the pass reads the build positions of its candidates:
         # "moved": re + the 0.2 l0 margin (one cell side), for a pass at positions that moved since
-        #   the build (r*, the density, P_min and gradient passes);
+        #   the build (the viscosity pass, at the step's start, over the last step's grid);
         # "build": re (padded, BUILD_REACH_PAD), for a pass at the build positions themselves
-        #   (viscosity): no candidate beyond re can be a neighbour there;
+        #   (r*: the density, P_min and gradient passes): no candidate beyond re is a neighbour;
         # "collision": the collision distance + the margin (the collision model at the corrected
         #   positions), mostly 2 cells per axis instead of 3.
         if reach not in ("moved", "build", "collision"):
@@ -145,20 +157,20 @@ class PassSpec:
 PASSES = (
     # seed eq. 7 + eq. 6: fluid i, over fluid and wall j (dummies only fill number density)
     PassSpec("viscosity", passes.PredictData, wp.vec3, passes.viscosity_init,
-             passes.viscosity_pair, passes.viscosity_finish, MASK_FLUID, MASK_FLUID_WALL, reach="build"),
+             passes.viscosity_pair, passes.viscosity_finish, MASK_FLUID, MASK_FLUID_WALL),
     # seed eq. 9 + eq. 8: fluid and wall i, over every present particle
     PassSpec("density", passes.DensityData, float, passes.density_init,
-             passes.density_pair, passes.density_finish, MASK_FLUID_WALL, MASK_PRESENT, records=True,
-             static_sums=True),
+             passes.density_pair, passes.density_finish, MASK_FLUID_WALL, MASK_PRESENT, reach="build",
+             records=True, static_sums=True),
     PassSpec("pmin", passes.PminData, float, passes.pmin_init,
-             passes.pmin_pair, passes.pmin_finish, MASK_FLUID, MASK_FLUID_WALL, combine="min"),
+             passes.pmin_pair, passes.pmin_finish, MASK_FLUID, MASK_FLUID_WALL, reach="build", combine="min"),
     # seed eq. 10 + eq. 11
     PassSpec("gradient", passes.GradientData, wp.vec3, passes.gradient_init,
-             passes.gradient_pair, passes.gradient_finish, MASK_FLUID, MASK_FLUID_WALL),
+             passes.gradient_pair, passes.gradient_finish, MASK_FLUID, MASK_FLUID_WALL, reach="build"),
     PassSpec("collision", passes.CollisionData, wp.vec3, passes.collision_init,
              passes.collision_pair, passes.collision_finish, MASK_FLUID, MASK_FLUID_WALL, reach="collision"),
     PassSpec("count", passes.CountData, int, passes.count_init,
-             passes.count_pair, passes.count_finish, MASK_PRESENT, MASK_PRESENT),
+             passes.count_pair, passes.count_finish, MASK_PRESENT, MASK_PRESENT, reach="build"),
 )
 
 
@@ -531,13 +543,18 @@ def _make_kernel(spec, grid, search, module):
 def _make_list_kernel(spec, module):
     """Pass ``spec`` over the neighbour lists that the density pass recorded.
 
-    A list holds, in the grid loop's reading order, the j within re of i at r*. P_min and the
-    gradient read r*, so these are exactly the j they sum; the collision pass reads the corrected
-    positions, each within 0.4 l0 of r* (both within the 0.2 l0 margin of the build), so its
-    pairs, closer than the collision distance (< l0) there, are closer than l0 + 0.8 l0 < re at
-    r*: in the list.
-    Either way the sums are the grid loop's, bit for bit. A particle whose list overflowed
-    reads the grid.
+    A list holds, in the grid loop's reading order, the j within re + LIST_SKIN l0 of i at r*,
+    where the grid was built, and the pass sums those of them its own test admits (within re
+    and so on), as the grid loop does:
+    - P_min and the gradient read r*: the j within re there are all listed;
+    - the collision pass reads the corrected positions, each within the 0.2 l0 margin of r*, so
+      its pairs, closer than the collision distance there, are within that + 0.4 l0 < re at r*;
+    - the next step's viscosity pass reads the step's final positions: a pair within re there
+      was within re + LIST_SKIN l0 at r* while no particle moved more than LIST_SKIN l0 / 2
+      since (``flag_drift``); in a step after one did (``list_stale``), it reads the grid.
+    Either way the sums are the grid loop's, bit for bit (the same pairs, in the same order: a
+    row's candidates in slot order, rows in turn, whatever the target's position). A particle
+    whose list overflowed reads the grid.
     """
     process = _make_process(spec, "dense")
     visit = _make_visit(spec)
@@ -545,6 +562,7 @@ def _make_list_kernel(spec, module):
     finish = spec.finish
     targets = spec.targets
     data_type = spec.data_type
+    may_be_stale = spec.reach == "moved"  # at positions after the lists' r*: the next step's
 
     @wp.kernel(module=module, name=f"{spec.name}_list")
     def kernel(
@@ -554,6 +572,9 @@ def _make_list_kernel(spec, module):
         i = first + wp.tid() * stride
         if in_mask(kind[i], targets):
             count = g.list_count[i]
+            if wp.static(may_be_stale):
+                if g.list_stale[0] != 0:
+                    count = g.list_capacity + 1  # the grid, for every particle alike
             if count > g.list_capacity:
                 finish(c, d, i, x[i], process(g, x, kind, c, d, i, 0, 1))
             else:
@@ -570,9 +591,10 @@ def _make_list_kernel(spec, module):
 def _make_record_kernel(spec, module):
     """Pass ``spec`` (density) over the grid, recording each fluid particle's neighbour list.
 
-    A fluid particle sums exactly as the grid loop does (same candidates, same test, same
-    order) and lists the j it summed, up to the capacity (its count is the true number: above
-    capacity the passes after it read the grid). A wall runs the same loop without listing,
+    A fluid particle sums exactly as the grid loop does (same test, same order) and lists every
+    present j within re + LIST_SKIN l0 (the ones it summed among them; coincident ones too, which
+    may part by the next step), up to the capacity (its count is the true number: above
+    capacity the passes that read the list read the grid). A wall runs the same loop without listing,
     and with ``wall_skip`` only when a cell of its 3^d holds fluid: the others, whose pressure no
     fluid particle can read, get the pass's initial value (density: n = 0, P = 0). Walls and
     fluid share one loop, not one each: in cell order a warp near a wall holds both, and two
@@ -581,7 +603,6 @@ def _make_record_kernel(spec, module):
     pair, init, finish = spec.pair, spec.init, spec.finish
     targets, sources = spec.targets, spec.sources
     data_type = spec.data_type
-    static_reach = _make_reach(spec.reach)[1]
 
     @wp.func
     def record_span(
@@ -592,14 +613,14 @@ def _make_record_kernel(spec, module):
             if j != i:
                 xij = x[j] - xi
                 r2 = wp.dot(xij, xij)
-                # visit's test, then visit's pair, and (fluid i) the j is listed
-                if r2 < c.re2 and r2 > c.coincident2:
-                    if in_mask(kind[j], sources):
+                if r2 < c.list_reach2:
+                    if in_mask(kind[j], sources):  # every present j: the density's sources
                         if listed:
                             if count < g.list_capacity:
                                 g.list_index[base + count * g.list_stride_k] = j
                             count += 1
-                        acc = pair(c, d, i, j, xij, r2, acc)
+                        if r2 < c.re2 and r2 > c.coincident2:  # visit's test, then visit's pair
+                            acc = pair(c, d, i, j, xij, r2, acc)
         return acc, count
 
     @wp.kernel(module=module, name=f"{spec.name}_record")
@@ -614,8 +635,12 @@ def _make_record_kernel(spec, module):
             acc = init(c, d, i)
             listed = ki == FLUID
             q = (xi - g.origin) * g.inv_cell
-            rc = g.query_radius * g.inv_cell
-            rs = static_reach(g, c) * g.inv_cell
+            # at the build positions: a fluid particle reads its list's reach, a wall re (both
+            # padded against the clip's rounding), the same for both spans
+            reach = c.re
+            if listed:
+                reach = c.list_reach
+            rc = (reach + BUILD_REACH_PAD * c.l0) * g.inv_cell
             rows = stencil_rows(g, q, rc)
             parts = 1 + g.split
             if not listed:
@@ -635,7 +660,6 @@ def _make_record_kernel(spec, module):
                     acc, count = record_span(g, c, d, x, kind, i, xi, listed, base, part_span(g, 0, bins),
                                              acc, count)
                     if parts > 1:
-                        bins = row_bins(g, q, rs, ky, kz)
                         acc, count = record_span(g, c, d, x, kind, i, xi, listed, base, part_span(g, 1, bins),
                                                  acc, count)
             if listed:
@@ -662,7 +686,7 @@ def neighbor_kernels(grid: str, search: str) -> dict:
             for spec in PASSES:
                 if spec.records:
                     kernels[spec.name + ":list"] = _make_record_kernel(spec, module)
-                elif spec.name in ("pmin", "gradient", "collision"):
+                elif spec.name in ("viscosity", "pmin", "gradient", "collision"):
                     kernels[spec.name + ":list"] = _make_list_kernel(spec, module)
         _CACHE[key] = kernels
     return _CACHE[key]

@@ -22,14 +22,27 @@ from .common import (
 
 @wp.func
 def flag_margin(status: wp.array(dtype=wp.int32), particle_id: int, disp2: float, margin2: float):
-    """Record a particle that moved further than the grid margin since the grid was built."""
+    """Record a particle that moved further than the grid margin (0.2 l0) within one step."""
     if disp2 > margin2:
         wp.atomic_add(status, STATUS_MARGIN_COUNT, 1)
         wp.atomic_min(status, STATUS_MARGIN_PARTICLE, particle_id)
         wp.atomic_min(status, STATUS_MARGIN_STEP, status[STATUS_STEP])
 
 
+@wp.func
+def flag_drift(c: Constants, status: wp.array(dtype=wp.int32), stale: wp.array(dtype=wp.int32), particle_id: int,
+               disp: wp.vec3):
+    """Check a particle's move since r*, where the step's grid and lists were built: beyond the
+    grid margin it is an error; beyond half the lists' skin, the next step's viscosity pass must
+    read the grid instead of the lists (every writer writes 1: no race to lose)."""
+    disp2 = wp.dot(disp, disp)
+    flag_margin(status, particle_id, disp2, c.margin2)
+    if disp2 > c.list_drift2:
+        stale[0] = 1
+
+
 # --- Step 1: viscosity (seed eq. 7) and the explicit prediction (seed eq. 6) -----------------
+# At the step's start positions, over the grid and lists of the last step (built at its r*).
 
 
 @wp.struct
@@ -44,7 +57,8 @@ class PredictData:
 
 @wp.func
 def predict_particle(c: Constants, d: PredictData, i: int, xi: wp.vec3, lap_u: wp.vec3):
-    """u* = u + (nu <lap u> + g) dt and r* = r + u* dt (seed eq. 6), with the margin check."""
+    """u* = u + (nu <lap u> + g) dt and r* = r + u* dt (seed eq. 6); a move beyond 0.2 l0 is an
+    error (the velocity Courant limit, which the grid margin is)."""
     u_star = d.u[i] + (c.nu * lap_u + c.gravity) * d.dt
     step = u_star * d.dt
     d.u_star[i] = u_star
@@ -129,11 +143,11 @@ class GradientData:
     p: wp.array(dtype=float)
     p_min: wp.array(dtype=float)
     u_star: wp.array(dtype=wp.vec3)
-    x_ref: wp.array(dtype=wp.vec3)
     ids: wp.array(dtype=wp.int32)
     x_out: wp.array(dtype=wp.vec3)
     u_out: wp.array(dtype=wp.vec3)
     status: wp.array(dtype=wp.int32)
+    stale: wp.array(dtype=wp.int32)
     dt: float
 
 
@@ -164,8 +178,7 @@ def gradient_finish(c: Constants, d: GradientData, i: int, xi: wp.vec3, acc: wp.
     x_new = xi + du * d.dt
     d.u_out[i] = d.u_star[i] + du
     d.x_out[i] = x_new
-    disp = x_new - d.x_ref[i]
-    flag_margin(d.status, d.ids[i], wp.dot(disp, disp), c.margin2)
+    flag_drift(c, d.status, d.stale, d.ids[i], x_new - xi)  # xi is r*
 
 
 # --- Step 6: short-range collision (METHOD.md, step 6) --------------------------------------
@@ -175,8 +188,12 @@ def gradient_finish(c: Constants, d: GradientData, i: int, xi: wp.vec3, acc: wp.
 class CollisionData:
     kind: wp.array(dtype=wp.int32)
     u: wp.array(dtype=wp.vec3)
+    x_ref: wp.array(dtype=wp.vec3)  # r*
+    ids: wp.array(dtype=wp.int32)
     x_out: wp.array(dtype=wp.vec3)
     u_out: wp.array(dtype=wp.vec3)
+    status: wp.array(dtype=wp.int32)
+    stale: wp.array(dtype=wp.int32)
     dt: float
 
 
@@ -204,8 +221,10 @@ def collision_pair(
 
 @wp.func
 def collision_finish(c: Constants, d: CollisionData, i: int, xi: wp.vec3, acc: wp.vec3):
+    x_new = xi + acc * d.dt
     d.u_out[i] = d.u[i] + acc
-    d.x_out[i] = xi + acc * d.dt
+    d.x_out[i] = x_new
+    flag_drift(c, d.status, d.stale, d.ids[i], x_new - d.x_ref[i])
 
 
 # --- Neighbour count: a diagnostic, and the test of the neighbour sets ----------------------

@@ -11,7 +11,7 @@ import warp as wp
 
 from .errors import SceneError
 from .kernels import grid as grid_kernels
-from .kernels.common import COINCIDENT_FRACTION, GRADIENT_PMIN, GRADIENT_SYMMETRIC, STATUS_SIZE, Constants
+from .kernels.common import COINCIDENT_FRACTION, GRADIENT_PMIN, GRADIENT_SYMMETRIC, LIST_SKIN, STATUS_SIZE, Constants
 from .kernels.neighbors import NeighborGrid
 from .particles import FLUID, Particles, count_particles, generate_particles, lattice_constants
 from .scene import VELOCITY_COURANT_LIMIT, Scene
@@ -167,9 +167,10 @@ class Model:
         self.row_count = self.row_dims[0] * self.row_dims[1]
         self.bin_cells = dims[0] * self.row_count
         self.bin_count = self.bin_cells * self.x_bins
-        # Neighbour lists (Solver.set_neighbor_list): each fluid particle's neighbours within re,
-        # room for 1.6x the lattice's count (12 in 2D, 32 in 3D for re = 2.1 l0), in whole 8s.
-        self.list_capacity = 8 * math.ceil(1.6 * lattice_sites_within(d, self.re / l0) / 8)
+        # Neighbour lists (Solver.set_neighbor_list): each fluid particle's neighbours within
+        # re + LIST_SKIN l0, room for 1.6x the lattice's count (12 in 2D, 32 in 3D for re = 2.1 l0),
+        # in whole 8s.
+        self.list_capacity = 8 * math.ceil(1.6 * lattice_sites_within(d, self.re / l0 + LIST_SKIN) / 8)
 
         if particles is None:
             counts = count_particles(scene)
@@ -216,8 +217,9 @@ class Model:
         (so a particle on a slab's edge falls where the step's float32 arithmetic puts it)."""
         n, nf, dev = len(kinds), self.fluid_count, self.device
         keys = wp.zeros(n, dtype=wp.int32, device=dev)
+        xd = wp.array(x, dtype=wp.vec3, device=dev)
         wp.launch(grid_kernels.bin_particles, dim=n, device=dev,
-                  inputs=[wp.array(x, dtype=wp.vec3, device=dev), self.constants, self.grid_struct(),
+                  inputs=[xd, xd, self.constants, self.grid_struct(),
                           self.bin_count, wp.array(np.arange(n, dtype=np.int32), dtype=wp.int32, device=dev)],
                   outputs=[wp.array(kinds, dtype=wp.int32, device=dev), keys,
                            wp.zeros(n, dtype=wp.int32, device=dev), wp.zeros(STATUS_SIZE, dtype=wp.int32, device=dev)])
@@ -286,6 +288,9 @@ class Model:
         c.collision_reach = (p.collision_distance_over_l0 + VELOCITY_COURANT_LIMIT) * self.l0
         c.restitution = p.restitution
         c.margin2 = (VELOCITY_COURANT_LIMIT * self.l0) ** 2
+        c.list_reach = self.re + LIST_SKIN * self.l0
+        c.list_reach2 = c.list_reach * c.list_reach
+        c.list_drift2 = (0.5 * LIST_SKIN * self.l0) ** 2
         c.box_lo = wp.vec3(*self.box_lo)
         c.box_hi = wp.vec3(*self.box_hi)
         return c

@@ -149,11 +149,13 @@ class Simulation:
         self.step_count += 1
 
     def _capture(self) -> None:
-        graphs = []
-        for k in (0, 1):
+        # From the current state first: each step reads the grid that the one before it built,
+        # so the two graphs are captured in the order they replay.
+        graphs = [None, None]
+        for k in (self._current, self._current ^ 1):
             with wp.ScopedCapture(device=self.device) as capture:
                 self.solver.step(self._states[k], self._states[k ^ 1], self.dt)
-            graphs.append(capture.graph)
+            graphs[k] = capture.graph
         self._graphs = graphs
 
     def step(self, count: int = 1, check: bool = True) -> None:

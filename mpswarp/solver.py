@@ -121,10 +121,14 @@ class Solver:
         self.worker_status = [self.status] + [wp.array(_STATUS_INIT, dtype=wp.int32, device=dev)
                                               for _ in range(self.workers - 1)]
         self.identity = wp.array(np.arange(n, dtype=np.int32), dtype=wp.int32, device=dev)
-        # The dense grid sorts the particles into cell order every step (coalesced neighbour reads).
-        self.x_sorted = wp.array(model.initial_x, dtype=wp.vec3, device=dev) if self.reorder else \
-            wp.zeros(1, dtype=wp.vec3, device=dev)
-        self.u_sorted = wp.zeros(n if self.reorder else 1, dtype=wp.vec3, device=dev)
+        # The dense grid sorts the particles into cell order every step (coalesced neighbour
+        # reads): the viscosity pass predicts r* and u* in the last step's slots, and the sort
+        # gathers them into x_star and u_star. The other grids predict into those directly.
+        self.x_pred = wp.array(model.initial_x, dtype=wp.vec3, device=dev) if self.reorder else self.x_star
+        self.u_pred = wp.zeros(n, dtype=wp.vec3, device=dev) if self.reorder else self.u_star
+        # The state whose positions the grid (and the lists) were last built from by a step (at
+        # its r*), for the next step's viscosity pass; None: the next step builds one first.
+        self._grid_state = None
 
         g = model.grid_struct()
         g.bin_start = self.bin_start
@@ -147,6 +151,7 @@ class Solver:
         # Threads per block of the neighbour passes on CUDA (benchmarks/gpu_step.py compares).
         self.block_dim = 256
         g.particle_lanes = 1
+        g.list_stale = wp.ones(1, dtype=wp.int32, device=dev)
         self.set_neighbor_list(True if neighbor_list is None else neighbor_list)
         self.set_particle_lanes(1)
         g.static_n = wp.zeros(n if self.split else 1, dtype=float, device=dev)
@@ -175,7 +180,7 @@ class Solver:
                 dim, first = n - nf, nf
             if dim > 0:
                 wp.launch(self.kernels["density"], dim=dim, device=dev,
-                          inputs=[g, self.x_sorted, m.particle_kind, m.constants, data, first, 1])
+                          inputs=[g, self.x_star, m.particle_kind, m.constants, data, first, 1])
         finally:
             g.split, g.in_cell_order, g.static_pass = 0, 0, 0
 
@@ -183,10 +188,11 @@ class Solver:
         """Record neighbour lists in the density pass (default on) for the dense particle loop.
 
         The density pass sums over the grid's stencil at r* as usual and lists, for each fluid
-        particle, the j it summed, in the order it read them; P_min and the gradient, at the same
-        r*, and the collision model (whose pairs provably lie in it, see ``kernels/neighbors.py``)
-        then read that list (on the 3D lattice 32 entries instead of the stencil's 170 candidates). Their
-        sums are bit for bit the grid loop's (same pairs, same order). The capacity is fixed
+        particle, the j within re + LIST_SKIN l0, in the order it read them; P_min and the
+        gradient, at the same r*, the collision model and the next step's viscosity pass (whose
+        pairs provably lie in it, see ``kernels/neighbors.py``) then read that list (on the 3D
+        lattice 32 entries instead of the stencil's 170 candidates). Their sums are bit for bit
+        the grid loop's (same pairs, same order). The capacity is fixed
         (``Model.list_capacity``, 1.6x a lattice neighbourhood); a particle with more neighbours
         reads the grid instead, so nothing is ever dropped. Binning also marks the cells that hold
         fluid, and the density pass leaves out the walls with no such cell among their 3^d (n = 0,
@@ -212,10 +218,11 @@ class Solver:
         self.list_layout = layout
         g.wall_skip = 1 if on else 0
         g.cell_fluid = wp.zeros(m.cell_count if on else 1, dtype=wp.int32, device=dev)
+        g.list_stale.fill_(1)  # no lists yet: the next viscosity pass reads the grid
         self.neighbor_list = on
         # The collision pass reads the lists only where they provably hold its pairs (see
-        # kernels/neighbors.py, _make_list_kernel): collision distance + 4 margins < re.
-        reach = (m.scene.physics.collision_distance_over_l0 + 4.0 * VELOCITY_COURANT_LIMIT) * m.l0
+        # kernels/neighbors.py, _make_list_kernel): collision distance + 2 margins < re.
+        reach = (m.scene.physics.collision_distance_over_l0 + 2.0 * VELOCITY_COURANT_LIMIT) * m.l0
         self.collision_reads_list = on and reach < m.re
         self.invalidate()
 
@@ -255,7 +262,16 @@ class Solver:
         launches, packed, and later steps replay them: the CPU's counterpart of the CUDA graph,
         which saves Warp's per-launch argument packing (~25 us a launch). Anything that changes
         the recipe (:meth:`set_particle_lanes`, :meth:`invalidate`) drops the recordings.
+
+        A step builds its grid (and lists) at r*, and the next step's viscosity pass reads them at
+        its start positions. A step from a state that no step of this solver produced last (the
+        first step, or one after a diagnostic :meth:`build_grid`) first builds the grid at the
+        state's positions, and the dense grid also gathers the state into that cell order (the
+        slots change; the ids follow).
         """
+        if self._grid_state is not state_in:
+            self._prime(state_in)
+        self._grid_state = state_out
         if self.model.device.is_cuda:
             self._step(state_in, state_out, dt)
             return
@@ -274,6 +290,24 @@ class Solver:
             self._programs[key] = (state_in, state_out, self._recording)
         finally:
             self._recording = None
+
+    def _prime(self, state: State) -> None:
+        """Build the grid at the state's own positions for the next step's viscosity pass, which
+        then reads the grid, not the lists (none describe these positions)."""
+        m = self.model
+        if m.device.is_cuda and m.device.is_capturing:
+            raise RuntimeError("a captured step must follow the step that this solver last took")
+        self._build_grid(state.particle_x, state.particle_kind, state.particle_id, self.sort_count)
+        if self.reorder:  # into the grid's cell order, through the step's r* buffers
+            x, u, kind, ids = self.x_star, self.u_star, self.cell_key, self.neighbor_count
+            self._launch_ranges(grid_kernels.permute_to_cells, self.sort_count, lambda w, first, stride: (
+                [self.sorted_index, state.particle_x, state.particle_u, state.particle_x, state.particle_kind,
+                 state.particle_id, first], [x, u, kind, ids, x, x, x, u, u, u]))
+            count = self.sort_count
+            for src, dst in ((x, state.particle_x), (u, state.particle_u), (kind, state.particle_kind),
+                             (ids, state.particle_id)):
+                wp.copy(dst, src, count=count)
+        self.neighbor_grid.list_stale.fill_(1)
 
     def invalidate(self) -> None:
         """Forget the recorded CPU steps (after changing the solver's settings)."""
@@ -296,35 +330,40 @@ class Solver:
 
     def _step(self, state_in: State, state_out: State, dt: float) -> None:
         m = self.model
+        g = self.neighbor_grid
         x_corr, u_corr = (self.x_corr, self.u_corr) if self.collision else (state_out.particle_x, state_out.particle_u)
-        # Cubes of side re + 0.2 l0, built once per step; with the dense grid the particles are
-        # also gathered into cell order, so that neighbours are contiguous in memory.
-        if self.neighbor_grid.wall_skip:  # cleared, then marked while binning
-            self._call(self.neighbor_grid.cell_fluid.zero_)
-        self.build_grid(state_in.particle_x, state_in.particle_kind, state_in.particle_id, self.sort_count)
-        kind, ids = state_out.particle_kind, state_out.particle_id
-        if self.reorder:
-            x, u = self.x_sorted, self.u_sorted
-            outputs = [x, u, kind, ids, self.x_star, x_corr, state_out.particle_x, self.u_star, u_corr,
-                       state_out.particle_u]
-            self._launch_ranges(grid_kernels.permute_to_cells, self.sort_count, lambda w, first, stride: (
-                [self.sorted_index, state_in.particle_x, state_in.particle_u, state_in.particle_kind,
-                 state_in.particle_id, first], outputs))
-        else:
-            x, u = state_in.particle_x, state_in.particle_u
-            self._call(lambda: (wp.copy(kind, state_in.particle_kind), wp.copy(ids, state_in.particle_id)))
-
-        predict = PredictData()
-        predict.u, predict.ids, predict.x_star, predict.u_star = u, ids, self.x_star, self.u_star
-        predict.status, predict.dt = self.status, dt
-        # With neighbour lists, density records them and P_min, the gradient and the collision
-        # model read them.
+        x_in, u_in, kind_in, ids_in = state_in.particle_x, state_in.particle_u, state_in.particle_kind, state_in.particle_id
+        # With neighbour lists, density records them; P_min, the gradient and the collision model
+        # read them, and so does the next step's viscosity pass.
         listed = ":list" if self.neighbor_list else ""
+
+        # Eqs. 7 and 6 at the step's start, over the last step's grid and lists (built at its r*,
+        # the state's slots): the prediction r*, u* in those slots.
+        predict = PredictData()
+        predict.u, predict.ids, predict.x_star, predict.u_star = u_in, ids_in, self.x_pred, self.u_pred
+        predict.status, predict.dt = self.status, dt
         if self.viscous:
-            self.gather("viscosity", x, predict, kind, self.reorder)  # eqs. 7 and 6
+            self.gather("viscosity" + listed, x_in, predict, kind_in, self.reorder)
         else:
             self._launch(integrate.predict, self.sort_count,  # eq. 6, nu = 0 (fluid first)
-                         inputs=[x, kind, m.constants, predict])
+                         inputs=[x_in, kind_in, m.constants, predict])
+        if self.neighbor_list:  # read: the gradient and collision passes raise it afresh
+            self._call(g.list_stale.zero_)
+
+        # Cubes of side re + 0.2 l0, built once per step at r*; with the dense grid the particles
+        # are also gathered into cell order, so that neighbours are contiguous in memory.
+        if g.wall_skip:  # cleared, then marked while binning
+            self._call(g.cell_fluid.zero_)
+        self._build_grid(self.x_pred, kind_in, ids_in, self.sort_count, x_rest=x_in)
+        kind, ids = state_out.particle_kind, state_out.particle_id
+        if self.reorder:
+            outputs = [self.x_star, self.u_star, kind, ids, x_corr, state_out.particle_x, x_corr, u_corr,
+                       state_out.particle_u, u_corr]
+            self._launch_ranges(grid_kernels.permute_to_cells, self.sort_count, lambda w, first, stride: (
+                [self.sorted_index, self.x_pred, self.u_pred, x_in, kind_in, ids_in, first], outputs))
+        else:
+            self._call(lambda: (wp.copy(kind, kind_in), wp.copy(ids, ids_in)))
+
         density = DensityData()
         density.n, density.p = state_out.particle_n, state_out.particle_p
         self.gather("density" + listed, self.x_star, density, kind, self.reorder)  # eqs. 9 and 8
@@ -334,13 +373,14 @@ class Solver:
             self.gather("pmin" + listed, self.x_star, pmin, kind, self.reorder)
         grad = GradientData()
         grad.p, grad.p_min, grad.u_star = state_out.particle_p, self.p_min, self.u_star
-        grad.x_ref, grad.ids, grad.x_out, grad.u_out = x, ids, x_corr, u_corr
-        grad.status, grad.dt = self.status, dt
+        grad.ids, grad.x_out, grad.u_out = ids, x_corr, u_corr
+        grad.status, grad.stale, grad.dt = self.status, g.list_stale, dt
         self.gather("gradient" + listed, self.x_star, grad, kind, self.reorder)  # eqs. 10 and 11
         if self.collision:
             col = CollisionData()
-            col.kind, col.u = kind, u_corr
-            col.x_out, col.u_out, col.dt = state_out.particle_x, state_out.particle_u, dt
+            col.kind, col.u, col.x_ref, col.ids = kind, u_corr, self.x_star, ids
+            col.x_out, col.u_out = state_out.particle_x, state_out.particle_u
+            col.status, col.stale, col.dt = self.status, g.list_stale, dt
             self.gather("collision" + (":list" if self.collision_reads_list else ""), x_corr, col, kind,
                         self.reorder)  # METHOD.md step 6
         for status in self.worker_status:
@@ -350,17 +390,22 @@ class Solver:
                    count: int | None = None) -> None:
         """Check and bin the particles, then build the neighbour structure on the device.
 
-        Leaves ``sorted_index`` holding the cell order of the slots (dense grid); the step then
-        gathers the particles into that order. ``count``: bin and sort only the leading slots (the
-        step's fluid, in the split layout); by default every particle, in any slot order
-        (diagnostics).
+        Leaves ``sorted_index`` holding the cell order of the slots (dense grid). ``count``: bin
+        and sort only the leading slots (the step's fluid, in the split layout); by default
+        every particle, in any slot order (diagnostics). The next step builds its own grid first.
         """
+        self._grid_state = None
+        self._build_grid(x, kind, ids, count)
+
+    def _build_grid(self, x: wp.array, kind: wp.array | None = None, ids: wp.array | None = None,
+                    count: int | None = None, x_rest: wp.array | None = None) -> None:
+        """build_grid; ``x_rest``: where the particles other than the fluid are (default x)."""
         m = self.model
         n = m.particle_count if count is None else count
         kind = m.particle_kind if kind is None else kind
         ids = self.identity if ids is None else ids
         self._launch(grid_kernels.bin_particles, n,
-                     inputs=[x, m.constants, self.neighbor_grid, m.bin_count, ids],
+                     inputs=[x, x if x_rest is None else x_rest, m.constants, self.neighbor_grid, m.bin_count, ids],
                      outputs=[kind, self.cell_key, self.sorted_index, self.status])
         if self.search == "all-pairs":
             return
@@ -534,5 +579,5 @@ class Solver:
         """Run the escape and NaN checks on positions that no step has binned yet."""
         m = self.model
         wp.launch(grid_kernels.bin_particles, dim=m.particle_count, device=m.device,
-                  inputs=[state.particle_x, m.constants, self.neighbor_grid, m.bin_count, state.particle_id],
+                  inputs=[state.particle_x, state.particle_x, m.constants, self.neighbor_grid, m.bin_count, state.particle_id],
                   outputs=[state.particle_kind, self.cell_key, self.sorted_index, self.status])

@@ -1,5 +1,5 @@
-"""The step's neighbour lists: recorded by the density pass, read by P_min, the gradient and the
-collision model.
+"""The step's neighbour lists: recorded by the density pass, read by P_min, the gradient, the
+collision model and the next step's viscosity pass.
 
 References: the same run with every pass reading the grid (the lists must give its sums bit for
 bit: same pairs, same order), and a brute-force float64 distance test of every pair.
@@ -10,7 +10,8 @@ import pytest
 
 import mpswarp
 from conftest import small_scene
-from mpswarp.particles import DUMMY, FLUID, WALL
+from mpswarp.kernels.common import LIST_SKIN
+from mpswarp.particles import DUMMY, FLUID, WALL, generate_particles
 
 
 def scene_2d():
@@ -94,15 +95,66 @@ def assert_lists_hold(sim, x, radius, kinds_kept):
         np.testing.assert_array_equal(np.sort(got[sure[got]]), want)
 
 
+def jittered(scene, amplitude=0.12, seed=3):
+    """The scene's particles with every fluid position moved by up to amplitude x l0 per axis:
+    pairs at every distance, not only the lattice's."""
+    p = generate_particles(scene)
+    fluid = p.kinds == FLUID
+    rng = np.random.default_rng(seed)
+    d = 3 if scene.dimension == 3 else 2
+    p.positions[fluid, :d] += rng.uniform(-amplitude, amplitude, (int(fluid.sum()), d)) * scene.l0
+    return p
+
+
 @pytest.mark.parametrize("layout", ["slot-major", "particle-major"])
-def test_lists_hold_exactly_the_neighbours_within_re(layout, device):
-    """After a step, a fluid slot's list is every present particle within re of it at the
-    temporary positions r* (what density, P_min and the gradient sum over), in the grid's
-    reading order, in either layout. Walls hold no list."""
-    sim = run(scene_3d(), device, 4, True, layout=layout)
+def test_lists_hold_exactly_the_neighbours_within_the_list_reach(layout, device):
+    """After a step, a fluid slot's list is every present particle within re + LIST_SKIN l0 of
+    it at the temporary positions r* (the pairs density, P_min and the gradient sum there, and
+    those the next step's viscosity pass may need), in the grid's reading order, in either
+    layout; on jittered particles some lie between re and that reach. Walls hold no list."""
+    scene = scene_3d()
+    sim = mpswarp.Simulation(scene, device=device, particles=jittered(scene))
+    sim.set_neighbor_list(True, layout)
     sim.step(1, check=False)  # the checks would bin the particles again: keep the step's keys
     assert sim.solver.list_layout == layout
-    assert_lists_hold(sim, sim.solver.x_star.numpy().astype(np.float64), sim.model.re, [FLUID, WALL, DUMMY])
+    x = sim.solver.x_star.numpy().astype(np.float64)
+    m = sim.model
+    reach = m.re + LIST_SKIN * m.l0
+    assert_lists_hold(sim, x, reach, [FLUID, WALL, DUMMY])
+    beyond_re = [np.sqrt(((x[list_of(sim, i)] - x[i]) ** 2).sum(axis=1)).max() > m.re
+                 for i in np.flatnonzero(sim.state.particle_kind.numpy() == FLUID)]
+    assert np.mean(beyond_re) > 0.2
+
+
+def test_viscosity_reads_the_lists_or_the_grid_bit_for_bit(device):
+    """The viscosity pass reads the last step's lists while no particle moved more than half
+    the skin since their r*, and the grid in a step after one did (``list_stale``); both runs
+    are the grid run's bit for bit. The still start of the dam break moves no particle that
+    far; near_coincident_2d's collisions do."""
+    calm, kicked = scene_2d(), mpswarp.resolve_scene("near_coincident_2d")
+    for scene, stale in ((calm, 0), (kicked, 1)):
+        listed = run(scene, device, 1, True)
+        assert listed.solver.neighbor_grid.list_stale.numpy()[0] == stale
+        listed.step(5)
+        assert_same_run(listed, run(scene, device, 6, False))
+
+
+def test_a_thin_skin_makes_the_lists_stale_not_wrong(device):
+    """With a skin of 1e-4 l0 a jittered column moves particles beyond half of it in every step,
+    and pairs cross re between a step's r* and the next step's start: the viscosity pass must
+    read the grid then, and the run stays the grid run bit for bit."""
+    scene = scene_2d()
+    particles = jittered(scene)
+    runs = []
+    for lists in (True, False):
+        sim = mpswarp.Simulation(scene, device=device, neighbor_list=lists, particles=particles)
+        c = sim.model.constants
+        c.list_reach = sim.model.re + 1e-4 * sim.model.l0
+        c.list_reach2, c.list_drift2 = c.list_reach**2, (0.5e-4 * sim.model.l0) ** 2
+        sim.step(30)
+        runs.append(sim)
+    assert runs[0].solver.neighbor_grid.list_stale.numpy()[0] == 1
+    assert_same_run(*runs)
 
 
 def test_the_list_layout_changes_no_result(device):
@@ -123,7 +175,7 @@ def test_walls_with_no_fluid_in_their_cells_are_skipped(device):
     scene = scene_2d()
     listed, grid = run(scene, device, 3, True), run(scene, device, 3, False)
     m = listed.model
-    x = listed.solver.x_sorted.numpy().astype(np.float64)
+    x = listed.solver.x_star.numpy().astype(np.float64)  # the build positions, r*
     kind = listed.state.particle_kind.numpy()
     by_id = listed.state.particle_id.numpy()
     cell = np.floor((x - m.grid_origin) / m.cell_size).astype(int)

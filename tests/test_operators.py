@@ -127,9 +127,9 @@ def test_pressure_gradient(dim, grid, search, gradient, device):
         d.p, d.p_min = pw, pmin
         solver.gather("pmin", x, d)
     data = GradientData()
-    data.p, data.p_min, data.u_star, data.x_ref = pw, pmin, wp.zeros_like(x), x
+    data.p, data.p_min, data.u_star = pw, pmin, wp.zeros_like(x)
     data.x_out, data.u_out, data.status, data.dt = wp.zeros_like(x), wp.zeros_like(x), solver.status, 1.0
-    data.ids = solver.identity
+    data.ids, data.stale = solver.identity, wp.zeros(1, dtype=wp.int32, device=device)
     solver.gather("gradient", x, data)
     grad = -data.u_out.numpy()
 
@@ -159,6 +159,8 @@ def test_collision(dim, grid, search, device):
     solver.build_grid(x)
     data = CollisionData()
     data.kind, data.u, data.x_out, data.u_out, data.dt = m.particle_kind, u, wp.zeros_like(x), wp.zeros_like(u), 1.0
+    data.x_ref, data.ids, data.status = x, solver.identity, solver.status
+    data.stale = wp.zeros(1, dtype=wp.int32, device=device)
     solver.gather("collision", x, data)
     du = data.u_out.numpy() - vel
 
