@@ -3,11 +3,12 @@
 - production: the scene's dense cell grid, particle loop, particles in cell order with the
   stencil clipped to reach by x-slabs, neighbour lists recorded by the density pass for the
   passes after it, whole step (grid build included) captured in a CUDA graph and replayed,
-  flags read once per frame; also with the other row split across y and z (whole or half
-  cells), 8 slabs per cell, the other list layout, 128 threads per block, the split layout
-  (walls and dummies in fixed slots, only the fluid sorted: the CPU's default), without the lists
-  (every pass reads the grid) and with whole cubes (x_bins = 1, the seed's stencil, no lists);
-  from rest, and production, no lists and baseline again in mid-flow;
+  flags read once per frame, and from a million particles on the split layout (walls and
+  dummies in fixed slots, only the fluid sorted); also with the other row split across y and z
+  (whole or half cells), 8 slabs per cell, the other list layout, 128 threads per block, the
+  other layout (the split one below a million particles, every particle sorted above), without
+  the lists (every pass reads the grid) and with whole cubes (x_bins = 1, the seed's stencil, no
+  lists); from rest, and production, the other layout, no lists and baseline again in mid-flow;
 - baseline: wp.HashGrid queries in original particle order, one thread per particle, kernels
   launched one by one (no graph).
 
@@ -32,6 +33,8 @@ import warp as wp
 import mpswarp
 from accuracy import MARTIN_MOYCE, T_STAR_MAX
 from mpswarp import validation
+from mpswarp.particles import count_particles
+from mpswarp.solver import CUDA_SPLIT_MIN_PARTICLES
 from timing import seconds_per_step
 
 RESULTS = Path(__file__).parent / "results"
@@ -117,7 +120,12 @@ def main():
     scene = dataclasses.replace(base_scene, particle_spacing=args.l0)
     # (label, Simulation arguments, change before the first step); the first row is production.
     other_split = 2 if mpswarp.model.ROW_SPLIT == 1 else 1
-    production = ("production (dense, clipped stencil, neighbour lists, graph)", {}, None)
+    split = count_particles(scene).total >= CUDA_SPLIT_MIN_PARTICLES  # the default layout there
+    layout = "split layout" if split else "every particle sorted"
+    production = (f"production (dense, clipped stencil, neighbour lists, graph, {layout})", {}, None)
+    other_layout = ("production, " + ("every particle sorted each step (no split layout)" if split else
+                                      "split layout (only the fluid sorted each step)"),
+                    dict(split_layout=not split), None)
     no_lists = ("production without lists (every pass reads the grid)", dict(neighbor_list=False), None)
     baseline = ("baseline (hash, no graph)", dict(grid="hash", use_graph=False), None)
     variants = [
@@ -126,7 +134,7 @@ def main():
         ("production, 8 slabs per cell (x_bins = 8)", dict(x_bins=8), None),
         ("production, lists particle-major", {}, lambda sim: sim.set_neighbor_list(True, "particle-major")),
         ("production, 128 threads per block", {}, lambda sim: setattr(sim.solver, "block_dim", 128)),
-        ("production, split layout (only the fluid sorted each step)", dict(split_layout=True), None),
+        other_layout,
         no_lists,
         (f"without lists, {other_split} rows per cell", dict(row_split=other_split, neighbor_list=False), None),
         ("whole cubes (x_bins = 1: the seed's stencil, no lists)", dict(x_bins=1, neighbor_list=False), None),
@@ -157,7 +165,7 @@ def main():
     # The same size in mid-flow: the table above starts from rest (the column still standing),
     # and a step costs more once the column has collapsed and spread.
     flow_rows = []
-    for variant in (production, no_lists, baseline):
+    for variant in (production, other_layout, no_lists, baseline):
         label, kwargs, _ = variant
         sim = mpswarp.Simulation(scene, device=dev, **kwargs)
         sim.advance_to(args.flow_time)

@@ -603,6 +603,8 @@ def _make_record_kernel(spec, module):
     pair, init, finish = spec.pair, spec.init, spec.finish
     targets, sources = spec.targets, spec.sources
     data_type = spec.data_type
+    # The grid's spans hold no retired particle (binned past the last bin): every j is present.
+    every_kind = int(sources) == int(MASK_PRESENT)
 
     @wp.func
     def record_span(
@@ -614,7 +616,10 @@ def _make_record_kernel(spec, module):
                 xij = x[j] - xi
                 r2 = wp.dot(xij, xij)
                 if r2 < c.list_reach2:
-                    if in_mask(kind[j], sources):  # every present j: the density's sources
+                    source = True
+                    if wp.static(not every_kind):
+                        source = in_mask(kind[j], sources)
+                    if source:
                         if listed:
                             if count < g.list_capacity:
                                 g.list_index[base + count * g.list_stride_k] = j
@@ -635,12 +640,10 @@ def _make_record_kernel(spec, module):
             acc = init(c, d, i)
             listed = ki == FLUID
             q = (xi - g.origin) * g.inv_cell
-            # at the build positions: a fluid particle reads its list's reach, a wall re (both
-            # padded against the clip's rounding), the same for both spans
-            reach = c.re
-            if listed:
-                reach = c.list_reach
-            rc = (reach + BUILD_REACH_PAD * c.l0) * g.inv_cell
+            # at the build positions: the lists' reach (padded against the clip's rounding) for
+            # both spans, and for walls too, which then read the same rows as the fluid in their
+            # warp (a wall sums only the j within re of it)
+            rc = (c.list_reach + BUILD_REACH_PAD * c.l0) * g.inv_cell
             rows = stencil_rows(g, q, rc)
             parts = 1 + g.split
             if not listed:

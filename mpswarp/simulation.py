@@ -74,7 +74,7 @@ class Simulation:
             dense particle loop (default True; results do not depend on it: see
             :meth:`Solver.set_neighbor_list`).
         split_layout: Sort only the fluid each step, walls and dummies in fixed slots (default:
-            on the CPU device, off on CUDA; see :class:`Solver`).
+            on the CPU device, on CUDA from a million particles on; see :class:`Solver`).
 
     Example:
         >>> sim = Simulation("dam_break_2d", device="cpu")

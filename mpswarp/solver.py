@@ -37,6 +37,11 @@ _STATUS_INIT = np.array([0, _INT_MAX, _INT_MAX, 0, _INT_MAX, _INT_MAX, 0, _INT_M
 assert len(_STATUS_INIT) == STATUS_SIZE
 # The CPU's insertion sort gives up after this many moves per particle (Solver.sort_keys).
 INSERTION_BUDGET = 8
+# On CUDA the split layout is the default from this many particles on. NVIDIA H100, dam_break_3d,
+# A/B in one run (ms per step from rest / in mid-flow): 2.53 / 4.05 against 2.72 / 4.41 at
+# 2,680,576 particles; 0.530 / 0.740 against 0.570 / 0.727 at 478,016; 0.287 / 0.327 against
+# 0.270 / 0.301 at 98,536, where its second span per row costs more than the walls' sort saves.
+CUDA_SPLIT_MIN_PARTICLES = 1_000_000
 _TARGETS = {spec.name: spec.targets for spec in PASSES}
 _FLAG_SLOTS = (STATUS_MARGIN_COUNT, STATUS_ESCAPED_COUNT, STATUS_NAN_COUNT)  # count, first particle, first step
 
@@ -64,8 +69,9 @@ class Solver:
             :meth:`set_neighbor_list`).
         split_layout: Dense grid: keep the walls and dummies in fixed slots after the fluid and
             sort only the fluid each step (see ``kernels/neighbors.py``); otherwise every particle
-            is sorted each step and a row is one span. Default: on for the CPU device, off on
-            CUDA (``benchmarks/gpu_step.py`` compares). The results differ only by summation order.
+            is sorted each step and a row is one span. Default: on for the CPU device, and on CUDA
+            from ``CUDA_SPLIT_MIN_PARTICLES`` particles on (``benchmarks/gpu_step.py`` compares).
+            The results differ only by summation order.
 
     Everything is allocated here, nothing in :meth:`step`, so that a step can be captured in a
     CUDA graph.
@@ -108,7 +114,9 @@ class Solver:
         self.reorder = self.grid == "dense" and self.search != "all-pairs"
         # The split layout: walls and dummies keep their slots (the model's cell order) in every
         # buffer, and each step bins, sorts and gathers the fluid only (slots [0, fluid_count)).
-        self.split = self.reorder and (not dev.is_cuda if split_layout is None else bool(split_layout))
+        if split_layout is None:
+            split_layout = not dev.is_cuda or n >= CUDA_SPLIT_MIN_PARTICLES
+        self.split = self.reorder and bool(split_layout)
         self.sort_count = model.fluid_count if self.split else n  # the slots the step sorts
         # The CPU's sort (sort_keys), packed once.
         self._insertion_sort = None if dev.is_cuda else self._pack_insertion_sort(self.sort_count)

@@ -24,7 +24,7 @@ def test_the_layout_holds_the_scenes_particles_with_walls_in_cell_order(case, de
     within 1e-4 of a slab's or row's edge, which float32 may put on either side); the static bin
     starts are numpy's per-bin counts."""
     scene = scenes()[case]
-    sim = mpswarp.Simulation(scene, device=device)
+    sim = mpswarp.Simulation(scene, device=device, split_layout=True)
     m = sim.model
     p = generate_particles(scene)
     nf = m.fluid_count
@@ -50,7 +50,7 @@ def test_the_layout_holds_the_scenes_particles_with_walls_in_cell_order(case, de
     np.testing.assert_array_equal(np.diff(starts), counts)
     assert starts[0] == nf and starts[-1] == m.particle_count
 
-    # the step keeps every wall and dummy in its slot
+    # the split layout's step keeps every wall and dummy in its slot
     sim.step(5)
     np.testing.assert_array_equal(sim.state.particle_id.numpy()[nf:], m.initial_id[nf:])
     np.testing.assert_array_equal(sim.state.particle_x.numpy()[nf:], m.initial_x[nf:])

@@ -60,7 +60,7 @@ def list_of(sim, i):
     count, index = g.list_count.numpy()[i], g.list_index.numpy()
     if sim.solver.list_layout == "slot-major":
         return index[i + sim.particle_count * np.arange(count)]
-    return index[i * g.list_capacity: i * g.list_capacity + count]
+    return index[i * g.list_stride_i: i * g.list_stride_i + count]
 
 
 def reading_order(sim):
