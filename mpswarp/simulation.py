@@ -202,7 +202,8 @@ class Simulation:
             x = self._by_id(self.state.particle_x)[i, : self.model.dimension]
             raise SimulationError(
                 f"step {s[STATUS_MARGIN_STEP]}: {s[STATUS_MARGIN_COUNT]} of {self.particle_count:,} particles "
-                f"moved more than the grid margin 0.2 l0 = {0.2 * self.model.l0:.4g} m within one step "
+                f"moved more than the grid margin 0.2 l0 = {0.2 * self.model.l0:.4g} m in one step's prediction "
+                f"or correction "
                 f"(first: particle {i} near {_fmt(x)} m); lower numerics.courant_velocity or time_step")
         if s[STATUS_ESCAPED_COUNT]:
             i = int(s[STATUS_ESCAPED_PARTICLE])
