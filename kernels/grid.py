@@ -27,6 +27,7 @@ def bin_particles(
     g: NeighborGrid,
     sentinel: int,
     ids: wp.array[wp.int32],
+    first: int,
     kind: wp.array[wp.int32],
     cell_key: wp.array[wp.int32],
     sorted_index: wp.array[wp.int32],
@@ -41,7 +42,7 @@ def bin_particles(
     along the row, by x-slab (``g.x_bins`` per cell): key = row * dims_x * x_bins + slab, so that
     a row is one run of keys.
     """
-    i = wp.tid()
+    i = first + wp.tid()  # thread t bins slot first + t
     k = kind[i]
     xi = x_rest[i]
     if k == FLUID:

@@ -3,7 +3,8 @@
 from __future__ import annotations
 
 import os
-from concurrent.futures import ThreadPoolExecutor
+import threading
+import weakref
 
 import numpy as np
 import warp as wp
@@ -44,6 +45,61 @@ INSERTION_BUDGET = 8
 CUDA_SPLIT_MIN_PARTICLES = 1_000_000
 _TARGETS = {spec.name: spec.targets for spec in PASSES}
 _FLAG_SLOTS = (STATUS_MARGIN_COUNT, STATUS_ESCAPED_COUNT, STATUS_NAN_COUNT)  # count, first particle, first step
+
+
+class _HandOff:
+    """Threads that each run one job per hand-off, for the CPU workers' share of a pass.
+
+    A pair of locks per thread: a hand-off and its completion cost ~18 us on the 2-core
+    development machine, against ~58 us through a ThreadPoolExecutor's futures, and a step hands
+    off each of its passes. The threads end when this object is collected.
+    """
+
+    def __init__(self, count: int):
+        self._slots = []
+        for _ in range(count):
+            slot = {"go": threading.Lock(), "done": threading.Lock(), "job": None, "error": None}
+            slot["go"].acquire()
+            slot["done"].acquire()
+            threading.Thread(target=_HandOff._serve, args=(slot,), daemon=True).start()
+            self._slots.append(slot)
+        weakref.finalize(self, _HandOff._stop, self._slots)
+
+    @staticmethod
+    def _serve(slot) -> None:
+        while True:
+            slot["go"].acquire()
+            job = slot["job"]
+            if job is None:
+                return
+            try:
+                job()
+            except BaseException as exc:  # re-raised by wait() on the calling thread
+                slot["error"] = exc
+            slot["done"].release()
+
+    @staticmethod
+    def _stop(slots) -> None:
+        for slot in slots:
+            slot["job"] = None
+            slot["go"].release()
+
+    def start(self, jobs) -> None:
+        """Hand job k to thread k (at most one job per thread at a time)."""
+        for slot, job in zip(self._slots, jobs):
+            slot["job"] = job
+            slot["go"].release()
+
+    def wait(self, count: int) -> None:
+        """Wait for the first ``count`` threads' jobs; re-raise the first error among them."""
+        error = None
+        for slot in self._slots[:count]:
+            slot["done"].acquire()
+            if slot["error"] is not None and error is None:
+                error = slot["error"]
+            slot["error"] = None
+        if error is not None:
+            raise error
 
 
 def cpu_workers() -> int:
@@ -123,7 +179,7 @@ class Solver:
         self._programs = {}  # CPU: recorded steps by (state_in, state_out, dt)
         self._recording = None
         self.workers = 1 if dev.is_cuda else max(1, int(workers or cpu_workers()))
-        self._pool = ThreadPoolExecutor(self.workers) if self.workers > 1 else None
+        self._pool = _HandOff(self.workers - 1) if self.workers > 1 else None
         # Warp's CPU atomics are plain read-modify-writes: each worker raises its flags in its own
         # status array (kept at the same step count), and read_status merges them.
         self.worker_status = [self.status] + [wp.array(_STATUS_INIT, dtype=wp.int32, device=dev)
@@ -412,9 +468,10 @@ class Solver:
         n = m.particle_count if count is None else count
         kind = m.particle_kind if kind is None else kind
         ids = self.identity if ids is None else ids
-        self._launch(grid_kernels.bin_particles, n,
-                     inputs=[x, x if x_rest is None else x_rest, m.constants, self.neighbor_grid, m.bin_count, ids],
-                     outputs=[kind, self.cell_key, self.sorted_index, self.status])
+        # split over the CPU's workers, each raising flags in its own status array
+        self._launch_ranges(grid_kernels.bin_particles, n, lambda w, first, stride: (
+            [x, x if x_rest is None else x_rest, m.constants, self.neighbor_grid, m.bin_count, ids, first],
+            [kind, self.cell_key, self.sorted_index, self.worker_status[w]]))
         if self.search == "all-pairs":
             return
         if self.grid == "dense":
@@ -511,8 +568,7 @@ class Solver:
         range per worker: contiguous (stride 1), or with ``strided`` every workers-th item; with
         ``split_at``, a range of [0, split_at) and one of [split_at, dim) per worker, run one
         after the other. ``args(worker, first, stride)`` gives (inputs, outputs) and is called just
-        before that worker's launch is packed. (Binning is not split: at 9k particles the second
-        range starts too late to gain anything.)"""
+        before that worker's launch is packed."""
         workers = self.workers
         if workers == 1 or dim < 2 * workers:
             self._launch(kernel, dim, *args(0, 0, 1), block_dim=block_dim)
@@ -546,11 +602,14 @@ class Solver:
             for cmd in cmds:
                 cmd.launch()
 
+        jobs = [lambda cmds=cmds: run_all(cmds) for cmds in launches[1:]]
+
         def run():
-            jobs = [pool.submit(run_all, cmds) for cmds in launches[1:]]
-            run_all(launches[0])
-            for job in jobs:
-                job.result()
+            pool.start(jobs)
+            try:
+                run_all(launches[0])
+            finally:
+                pool.wait(len(jobs))
 
         return run
 
@@ -587,5 +646,6 @@ class Solver:
         """Run the escape and NaN checks on positions that no step has binned yet."""
         m = self.model
         wp.launch(grid_kernels.bin_particles, dim=m.particle_count, device=m.device,
-                  inputs=[state.particle_x, state.particle_x, m.constants, self.neighbor_grid, m.bin_count, state.particle_id],
+                  inputs=[state.particle_x, state.particle_x, m.constants, self.neighbor_grid, m.bin_count,
+                          state.particle_id, 0],
                   outputs=[state.particle_kind, self.cell_key, self.sorted_index, self.status])

@@ -5,6 +5,8 @@ The references here cannot share the code under test's shortcuts: the whole 3^d 
 candidate the seed's search reads), a per-bin count from numpy, and one thread doing all the work.
 """
 
+import threading
+
 import numpy as np
 import pytest
 import warp as wp
@@ -14,6 +16,7 @@ from conftest import small_scene
 from mpswarp import SimulationError
 from mpswarp.kernels import grid as grid_kernels
 from mpswarp.particles import generate_particles
+from mpswarp.solver import _HandOff
 
 
 def scene_3d():
@@ -119,6 +122,27 @@ def test_cpu_workers_do_not_change_results(search):
     scene = small_scene(particle_spacing=0.146 / 16)
     runs = [positions_after(scene, 30, "cpu", search=search, workers=w) for w in (1, 2, 3)]
     assert np.array_equal(runs[0], runs[1]) and np.array_equal(runs[0], runs[2])
+
+
+def test_hand_off_runs_every_job_and_reraises_an_error():
+    """The CPU workers' hand-off runs each job on its own thread, waits for all of them, re-raises
+    the first error on the calling thread, and is usable again afterwards."""
+    hand_off = _HandOff(2)
+    seen = []
+    hand_off.start([lambda: seen.append(threading.get_ident()), lambda: seen.append(threading.get_ident())])
+    hand_off.wait(2)
+    assert len(set(seen)) == 2 and threading.get_ident() not in seen
+
+    def fail():
+        raise ValueError("job failed")
+
+    hand_off.start([fail, lambda: seen.append(0)])
+    with pytest.raises(ValueError, match="job failed"):
+        hand_off.wait(2)
+    assert seen[-1] == 0
+    hand_off.start([lambda: seen.append(1)])
+    hand_off.wait(1)
+    assert seen[-1] == 1
 
 
 def test_cpu_workers_merge_their_flags():
