@@ -335,7 +335,11 @@ class Solver:
         """
         if self._grid_state is not state_in:
             self._prime(state_in)
+        self._grid_state = None  # until the step has run
+        self._run_step(state_in, state_out, dt)
         self._grid_state = state_out
+
+    def _run_step(self, state_in: State, state_out: State, dt: float) -> None:
         if self.model.device.is_cuda:
             self._step(state_in, state_out, dt)
             return
