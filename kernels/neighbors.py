@@ -256,8 +256,8 @@ def part_span(g: NeighborGrid, part: int, bins: wp.vec2i) -> wp.vec2i:
 def fluid_near(g: NeighborGrid, xi: wp.vec3) -> bool:
     """Whether a cell of the 3^d around xi held a fluid particle at the build.
 
-    A fluid particle reaches xi at r* (within the 0.2 l0 margin of its build position) only from
-    within re + 0.2 l0 = one cell side, so only from these cells.
+    The gradient reads a wall's pressure from fluid particles within re of it at r*, where the grid
+    is built, so within one cell side (re + 0.2 l0), so from these cells only.
     """
     q = (xi - g.origin) * g.inv_cell
     cx = int(wp.floor(q[0]))
