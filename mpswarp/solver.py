@@ -400,7 +400,8 @@ class Solver:
         m = self.model
         g = self.neighbor_grid
         x_corr, u_corr = (self.x_corr, self.u_corr) if self.collision else (state_out.particle_x, state_out.particle_u)
-        x_in, u_in, kind_in, ids_in = state_in.particle_x, state_in.particle_u, state_in.particle_kind, state_in.particle_id
+        x_in, u_in = state_in.particle_x, state_in.particle_u
+        kind_in, ids_in = state_in.particle_kind, state_in.particle_id
         # With neighbour lists, density records them; P_min, the gradient and the collision model
         # read them, and so does the next step's viscosity pass.
         listed = ":list" if self.neighbor_list else ""
