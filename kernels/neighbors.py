@@ -321,11 +321,13 @@ def _make_process(spec, grid):
             g: NeighborGrid, c: Constants, d: data_type, x: wp.array[wp.vec3], kind: wp.array[wp.int32],
             i: int, xi: wp.vec3, span: wp.vec2i, acc: acc_type,
         ) -> acc_type:
-            for k in range(span[0], span[1]):
+            k = span[0]
+            while k < span[1]:  # (a range() loop also tests its step's sign every iteration)
                 j = k
                 if g.in_cell_order == 0:
                     j = g.sorted_index[k]
                 acc = visit(c, d, x, kind, i, xi, j, acc)
+                k += 1
             return acc
 
         @wp.func
@@ -580,9 +582,11 @@ def _make_list_kernel(spec, module):
             else:
                 xi = x[i]
                 acc = init(c, d, i)
-                base = i * g.list_stride_i
-                for k in range(count):
-                    acc = visit(c, d, x, kind, i, xi, g.list_index[base + k * g.list_stride_k], acc)
+                at = i * g.list_stride_i
+                end = at + count * g.list_stride_k
+                while at < end:
+                    acc = visit(c, d, x, kind, i, xi, g.list_index[at], acc)
+                    at += g.list_stride_k
                 finish(c, d, i, xi, acc)
 
     return kernel
@@ -611,7 +615,8 @@ def _make_record_kernel(spec, module):
         g: NeighborGrid, c: Constants, d: data_type, x: wp.array[wp.vec3], kind: wp.array[wp.int32],
         i: int, xi: wp.vec3, listed: bool, base: int, span: wp.vec2i, acc: float, count: int,
     ):
-        for j in range(span[0], span[1]):
+        j = span[0]
+        while j < span[1]:  # (a range() loop also tests its step's sign every iteration)
             if j != i:
                 xij = x[j] - xi
                 r2 = wp.dot(xij, xij)
@@ -626,6 +631,7 @@ def _make_record_kernel(spec, module):
                             count += 1
                         if r2 < c.re2 and r2 > c.coincident2:  # visit's test, then visit's pair
                             acc = pair(c, d, i, j, xij, r2, acc)
+            j += 1
         return acc, count
 
     @wp.kernel(module=module, name=f"{spec.name}_record")
