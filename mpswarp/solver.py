@@ -528,6 +528,8 @@ class Solver:
         m = self.model
         kind = m.particle_kind if kind is None else kind
         g = self.neighbor_grid
+        # (A CPU launch recorded for replay reads the struct's fields when it runs, not when it was
+        # packed: every pass of a step sets these two alike, and a call outside a step restores them.)
         g.in_cell_order = 1 if cell_order else 0
         # The step's passes read the split layout; a pass over fluid targets then needs only the
         # fluid's slots (they come first).
@@ -627,7 +629,14 @@ class Solver:
         self.build_grid(x)
         data = CountData()
         data.count = self.neighbor_count
-        self.gather("count", x, data)
+        g = self.neighbor_grid
+        # The CPU's recorded steps read the grid struct's fields when they replay: leave them as
+        # the steps set them.
+        step_fields = g.in_cell_order, g.split
+        try:
+            self.gather("count", x, data)
+        finally:
+            g.in_cell_order, g.split = step_fields
         return self.neighbor_count.numpy()
 
     def read_status(self) -> np.ndarray:

@@ -7,6 +7,7 @@ bit: same pairs, same order), and a brute-force float64 distance test of every p
 
 import numpy as np
 import pytest
+import warp as wp
 
 import mpswarp
 from conftest import small_scene
@@ -215,3 +216,19 @@ def test_lanes_need_the_lists_off():
     sim.set_particle_lanes(3)
     with pytest.raises(ValueError, match="lanes per particle"):
         sim.set_neighbor_list(True)
+
+
+def test_a_diagnostic_grid_between_steps_is_rebuilt_over(device):
+    """count_neighbors builds its own grid over the model's layout, over the one the next step's
+    viscosity pass would read, and runs a pass of its own: that step builds the grid at its start
+    positions again first, the recorded CPU steps still read the step's struct fields, and the run
+    goes on as the uninterrupted one (to float32 rounding: the rebuilt grid may order a row's
+    particles differently). Before the fix, 3e-3 l0 apart after 10 steps."""
+    scene = scene_2d()
+    straight = run(scene, device, 20, True)
+    interrupted = run(scene, device, 10, True)
+    x = wp.array(interrupted.model.initial_x, dtype=wp.vec3, device=device)
+    assert interrupted.solver.count_neighbors(x).max() > 0
+    interrupted.step(10)
+    l0 = scene.l0
+    assert np.abs(interrupted.particle_positions() - straight.particle_positions()).max() < 1e-5 * l0
