@@ -102,6 +102,14 @@ class _HandOff:
             raise error
 
 
+def _struct_copy(value):
+    """A new Warp struct instance with the same field values (arrays shared, not copied)."""
+    copy = type(value)()
+    for name in value._cls.vars:
+        setattr(copy, name, getattr(value, name))
+    return copy
+
+
 def cpu_workers() -> int:
     """Cores this process may use: the CPU device splits each neighbour pass over them."""
     try:
@@ -560,14 +568,16 @@ class Solver:
         flags = getattr(data, "status", None)
 
         def args(w, first, stride):
-            if flags is not None:
-                data.status = self.worker_status[w]
-            return [*inputs, first, stride], ()
+            d = data
+            if flags is not None and w > 0:
+                # A launch reads its struct arguments when it runs (a recorded one at every replay),
+                # so each worker gets a struct of its own rather than the one with its status swapped.
+                d = _struct_copy(data)
+                d.status = self.worker_status[w]
+            return [*inputs[:-1], d, first, stride], ()
 
         self._launch_ranges(kernel, dim, args, strided=self.search == "cell-loop", block_dim=self.block_dim,
                             split_at=split_at)
-        if flags is not None:
-            data.status = flags
 
     def _launch_ranges(self, kernel, dim: int, args, strided: bool = False, block_dim: int = 256,
                        split_at: int | None = None) -> None:

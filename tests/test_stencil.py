@@ -15,6 +15,7 @@ import mpswarp
 from conftest import small_scene
 from mpswarp import SimulationError
 from mpswarp.kernels import grid as grid_kernels
+from mpswarp.kernels.common import STATUS_MARGIN_COUNT
 from mpswarp.particles import generate_particles
 from mpswarp.solver import _HandOff
 
@@ -162,6 +163,29 @@ def test_cpu_workers_merge_their_flags():
             sim.step(1)
         messages.append(str(err.value))
     assert messages[1] == messages[0] and messages[2] == messages[0]
+
+
+def test_replayed_cpu_steps_raise_flags_in_each_workers_own_status():
+    """In a replayed CPU step (the third: the first two record their launches), a particle at
+    the top of the column, in the second worker's range of the cell order, that breaks the grid
+    margin is counted in that worker's status array only: each worker's launches keep a pass
+    struct of their own, whatever the struct the step built holds by then."""
+    scene = small_scene(particle_spacing=0.146 / 8)
+    sim = mpswarp.Simulation(scene, device="cpu", workers=2)
+    sim.step(2)
+    assert len(sim.solver._programs) == 2
+    fluid = np.flatnonzero(sim.particle_kinds() == mpswarp.FLUID)
+    top = fluid[np.argmax(sim.particle_positions()[fluid, 1])]
+    slot = int(np.flatnonzero(sim.state.particle_id.numpy() == top)[0])
+    assert slot >= sim.fluid_count // 2
+    u = sim.state.particle_u.numpy()
+    u[slot, 0] = 0.5 * scene.l0 / scene.time_step
+    sim.state.particle_u.assign(u)
+    sim.step(1, check=False)
+    counts = [int(status.numpy()[STATUS_MARGIN_COUNT]) for status in sim.solver.worker_status]
+    assert counts[0] == 0 and counts[1] > 0  # it, and the neighbours its collisions push
+    with pytest.raises(SimulationError, match=rf"step 2: {counts[1]} of .* margin"):
+        sim.check()
 
 
 @pytest.mark.parametrize("lanes", [2, 9])
