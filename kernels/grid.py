@@ -44,7 +44,7 @@ def bin_particles(
     """
     i = first + wp.tid()  # thread t bins slot first + t
     k = kind[i]
-    xi = x_rest[i]
+    xi = wp.vec3(0.0)
     if k == FLUID:
         xi = x[i]
         finite = wp.isfinite(xi)
@@ -65,6 +65,8 @@ def bin_particles(
             # Out of every neighbour sum from now on; the host decides whether that is an error.
             kind[i] = RETIRED
             k = RETIRED
+    else:  # loaded only here: a fluid particle reads x alone
+        xi = x_rest[i]
     key = sentinel
     if k != RETIRED:
         q = (xi - g.origin) * g.inv_cell
