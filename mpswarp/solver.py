@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import os
 import threading
 import weakref
@@ -244,8 +245,8 @@ class Solver:
                 dest_offset=m.bin_count + 1)
         data = DensityData()
         data.n, data.p = g.static_n, wp.zeros(n, dtype=float, device=dev)
-        g.split, g.in_cell_order, g.static_pass = 1, 1, 1
-        try:
+        with self._kept_grid_fields("split", "in_cell_order", "static_pass"):
+            g.split, g.in_cell_order, g.static_pass = 1, 1, 1
             if self.search == "cell-loop":
                 dim, first = m.cell_count * g.cell_lanes, 0
             else:
@@ -253,8 +254,18 @@ class Solver:
             if dim > 0:
                 wp.launch(self.kernels["density"], dim=dim, device=dev,
                           inputs=[g, self.x_star, m.particle_kind, m.constants, data, first, 1])
+
+    @contextlib.contextmanager
+    def _kept_grid_fields(self, *names: str):
+        """Put the grid struct's fields ``names`` back as they were after a launch outside a step:
+        the CPU's recorded steps read the struct's fields when they replay, not when packed."""
+        g = self.neighbor_grid
+        kept = [(name, getattr(g, name)) for name in names]
+        try:
+            yield
         finally:
-            g.split, g.in_cell_order, g.static_pass = 0, 0, 0
+            for name, value in kept:
+                setattr(g, name, value)
 
     def set_neighbor_list(self, on: bool, layout: str | None = None) -> None:
         """Record neighbour lists in the density pass (default on) for the dense particle loop.
@@ -537,7 +548,8 @@ class Solver:
         kind = m.particle_kind if kind is None else kind
         g = self.neighbor_grid
         # (A CPU launch recorded for replay reads the struct's fields when it runs, not when it was
-        # packed: every pass of a step sets these two alike, and a call outside a step restores them.)
+        # packed: every pass of a step sets these two alike, and a call outside a step restores
+        # them, _kept_grid_fields.)
         g.in_cell_order = 1 if cell_order else 0
         # The step's passes read the split layout; a pass over fluid targets then needs only the
         # fluid's slots (they come first).
@@ -639,14 +651,8 @@ class Solver:
         self.build_grid(x)
         data = CountData()
         data.count = self.neighbor_count
-        g = self.neighbor_grid
-        # The CPU's recorded steps read the grid struct's fields when they replay: leave them as
-        # the steps set them.
-        step_fields = g.in_cell_order, g.split
-        try:
+        with self._kept_grid_fields("in_cell_order", "split"):  # as the steps set them
             self.gather("count", x, data)
-        finally:
-            g.in_cell_order, g.split = step_fields
         return self.neighbor_count.numpy()
 
     def read_status(self) -> np.ndarray:
