@@ -385,7 +385,8 @@ class Solver:
         if m.device.is_cuda and m.device.is_capturing:
             raise RuntimeError("a captured step must follow the step that this solver last took")
         self._build_grid(state.particle_x, state.particle_kind, state.particle_id, self.sort_count)
-        if self.reorder:  # into the grid's cell order, through the step's r* buffers
+        if self.reorder:  # into the grid's cell order, through scratch the step overwrites anyway:
+            # its r* buffers, the sort keys (already turned into bin starts) and the neighbour counts
             x, u, kind, ids = self.x_star, self.u_star, self.cell_key, self.neighbor_count
             self._launch_ranges(grid_kernels.permute_to_cells, self.sort_count, lambda w, first, stride: (
                 [self.sorted_index, state.particle_x, state.particle_u, state.particle_x, state.particle_kind,
