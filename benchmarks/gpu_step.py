@@ -60,18 +60,23 @@ def kernel_table(title, rows, sort):
     total = sum(v for _, v in rows)
     lines = [title, "", "| kernel | ms | share |", "|---|---:|---:|"]
     lines += [f"| {k} | {v:.3f} | {100 * v / total:.1f} % |" for k, v in rows]
-    return lines + [f"| total | {total:.3f} | |", "", f"Not in that timing: the radix sort (CUB), {sort:.3f} ms.", ""]
+    return lines + [f"| total | {total:.3f} | |", "",
+                    f"Not in that timing: the counting sort's two scans (CUB). The whole sort (its kernels above "
+                    f"and the scans), captured and replayed, by CUDA events: {sort:.3f} ms.", ""]
 
 
 def sort_ms(sim, repeats=20):
-    """GPU time of the step's radix sort (CUB, outside Warp's kernel timing): median of CUDA events."""
+    """GPU time of the step's counting sort, captured in a CUDA graph as in the step (its scans are
+    CUB's, outside Warp's kernel timing): median of CUDA events around the graph's replays."""
     solver, dev = sim.solver, sim.device
     wp.set_device(dev)
+    with wp.ScopedCapture(device=dev) as capture:
+        solver.sort_keys()
     start, end = wp.Event(dev, enable_timing=True), wp.Event(dev, enable_timing=True)
     times = []
     for _ in range(repeats):
         wp.record_event(start)
-        solver.sort_keys()
+        wp.capture_launch(capture.graph)
         wp.record_event(end)
         wp.synchronize_event(end)
         times.append(wp.get_event_elapsed_time(start, end))

@@ -84,63 +84,80 @@ def bin_particles(
     sorted_index[i] = i
 
 
-@wp.func
-def lower_bound(keys: wp.array[wp.int32], lo: int, hi: int, key: int) -> int:
-    """The first slot in [lo, hi) of the sorted keys whose key is >= key (hi if none)."""
-    while lo < hi:
-        mid = (lo + hi) // 2
-        if keys[mid] < key:
-            lo = mid + 1
-        else:
-            hi = mid
-    return lo
-
-
 @wp.kernel
-def row_bounds(
+def count_bins(
     cell_key: wp.array[wp.int32],
-    count: int,
-    row_bins: int,
-    row_start: wp.array[wp.int32],
+    sentinel: int,
+    fill: wp.array[wp.int32],
+    rank: wp.array[wp.int32],
+    retired: wp.array[wp.int32],
 ):
-    """row_start[r] = first sorted slot of row r (a row's bins are one run of keys, row_bins
-    long), for r = 0..rows: the last is the first retired particle's (the sentinel key).
-
-    One thread per row, a binary search over all keys each: the first level of bin_bounds.
+    """The counting sort's first pass: each slot's bin is counted, and the slot takes a place
+    among its bin's particles in the order the atomics come (not yet deterministic: see
+    :func:`order_within_bins`). A retired slot (the sentinel key) is flagged instead: a scan of
+    the flags places those in slot order.
     """
-    r = wp.tid()
-    row_start[r] = lower_bound(cell_key, 0, count, r * row_bins)
+    i = wp.tid()
+    key = cell_key[i]
+    if key < sentinel:
+        rank[i] = wp.atomic_add(fill, key, 1)
+        retired[i] = 0
+    else:
+        retired[i] = 1
 
 
 @wp.kernel
-def bin_bounds(
+def place_in_bins(
     cell_key: wp.array[wp.int32],
-    row_start: wp.array[wp.int32],
-    x_bins: int,
-    cells_x: int,
-    cells: int,
+    rank: wp.array[wp.int32],
+    retired_before: wp.array[wp.int32],
     bin_start: wp.array[wp.int32],
+    sentinel: int,
+    placed_index: wp.array[wp.int32],
+    placed_key: wp.array[wp.int32],
 ):
-    """bin_start[b] = first sorted slot whose key is >= b, for every slab b of every cell.
+    """Scatter each slot to its bin's span (bin_start, the exclusive scan of the bins' counts) at
+    the place :func:`count_bins` gave it; retired slots after every bin, in slot order."""
+    i = wp.tid()
+    key = cell_key[i]
+    p = int(0)
+    if key < sentinel:
+        p = bin_start[key] + rank[i]
+    else:
+        p = bin_start[sentinel] + retired_before[i]
+    placed_index[p] = i
+    placed_key[p] = key
 
-    One thread per cell of a row: a binary search over only its row's particles (from
-    :func:`row_bounds`) finds the cell's first slot, then a walk over the cell's own particles
-    places its slabs' starts. Searching the row instead of all N keys takes ~8 steps instead
-    of ~22 at millions of particles, and O(log N) keeps the box's empty regions cheap, where a
-    per-particle fill would walk them serially.
+
+@wp.kernel
+def order_within_bins(
+    placed_index: wp.array[wp.int32],
+    placed_key: wp.array[wp.int32],
+    bin_start: wp.array[wp.int32],
+    sentinel: int,
+    sorted_index: wp.array[wp.int32],
+    sorted_key: wp.array[wp.int32],
+):
+    """The counting sort's last pass: within its bin each slot's place is the number of the bin's
+    slots below its own, so that the order is the stable sort's, whatever order the atomics came
+    in. A bin holds a few particles (a slab of a cell: under one on average on CUDA in 3D), and
+    the retired slots are already in place.
     """
-    cell = wp.tid()
-    r = cell // cells_x
-    hi = row_start[r + 1]
-    first = cell * x_bins
-    lo = lower_bound(cell_key, row_start[r], hi, first)
-    for s in range(x_bins):
-        while lo < hi and cell_key[lo] < first + s:
-            lo += 1
-        bin_start[first + s] = lo
-    if cell == cells - 1:
-        # the end of the last slab: every particle that is not retired (keys below the sentinel)
-        bin_start[cells * x_bins] = row_start[r + 1]
+    p = wp.tid()
+    i = placed_index[p]
+    key = placed_key[p]
+    q = p
+    if key < sentinel:
+        lo = bin_start[key]
+        hi = bin_start[key + 1]
+        q = lo
+        j = lo
+        while j < hi:
+            if placed_index[j] < i:
+                q += 1
+            j += 1
+    sorted_index[q] = i
+    sorted_key[q] = key
 
 
 @wp.kernel
@@ -150,11 +167,12 @@ def bin_bounds_serial(
     bins: int,
     bin_start: wp.array[wp.int32],
 ):
-    """The same bin_start as :func:`row_bounds` + :func:`bin_bounds`, by one thread walking the
-    sorted keys once.
+    """bin_start[b] = first sorted slot whose key is >= b, for every bin b and the sentinel, by
+    one thread walking the sorted keys once: the CPU's bounds, after its insertion sort.
 
-    O(N + bins) in one pass: the CPU device's choice (one thread runs every kernel there, and a
-    binary search per cell costs it more than this walk).
+    O(N + bins) in one pass (one thread runs every kernel there; split over two workers, the walk
+    took longer with the hand-off than alone). CUDA's counting sort (:func:`count_bins`) gets the
+    same starts from a scan of the bins' counts.
     """
     b = int(0)
     for k in range(count):

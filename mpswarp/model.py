@@ -19,10 +19,11 @@ from .scene import VELOCITY_COURANT_LIMIT, Scene
 # Device bytes per particle: two states (x, u, n, p, kind, id), the step's scratch (x*, u*,
 # corrected x, u, the prediction's x, u in the last step's slots; P_min, neighbour count, the
 # walls' static number density), the model's kinds and the identity order, the sort's
-# double-length keys and values, and the hash grid's arrays; the neighbour lists add 4 bytes per
-# entry and a count.
-BYTES_PER_PARTICLE = 2 * (12 + 12 + 4 + 4 + 4 + 4) + (6 * 12 + 4 + 4 + 4) + 4 + 4 + 16 + 16
-BYTES_PER_CELL = 8  # per bin of the sort (a slab of a row of a cell): the fluid's and the walls' starts
+# double-length keys and values and its places and flags, and the hash grid's arrays; the
+# neighbour lists add 4 bytes per entry and a count.
+BYTES_PER_PARTICLE = 2 * (12 + 12 + 4 + 4 + 4 + 4) + (6 * 12 + 4 + 4 + 4) + 4 + 4 + 16 + 8 + 16
+# per bin of the sort (a slab of a row of a cell): the fluid's and the walls' starts, the count
+BYTES_PER_CELL = 12
 X_BINS = 4  # slabs per cell: 0.575 l0 wide for re = 2.1 l0
 ROW_SPLIT = 2  # rows per cell across y and z on CUDA (benchmarks/gpu_step.py compares 1 and 2)
 

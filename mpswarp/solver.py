@@ -173,7 +173,12 @@ class Solver:
         self.sorted_index = wp.zeros(2 * n, dtype=wp.int32, device=dev)
         # the bins' first slots: the sorted particles', then (split layout) the walls' and dummies'
         self.bin_start = wp.zeros(2 * (model.bin_count + 1), dtype=wp.int32, device=dev)
-        self.row_start = wp.zeros(model.row_count + 1 if dev.is_cuda else 1, dtype=wp.int32, device=dev)
+        # CUDA's counting sort (sort_keys): the bins' counts, each slot's place in its bin, and
+        # the retired slots' flags
+        dense = self.grid == "dense"
+        self._bin_fill = wp.zeros(model.bin_count + 1 if dense else 1, dtype=wp.int32, device=dev)
+        self._bin_rank = wp.zeros(n if dense else 1, dtype=wp.int32, device=dev)
+        self._retired = wp.zeros(n if dense else 1, dtype=wp.int32, device=dev)
         self.status = wp.array(_STATUS_INIT, dtype=wp.int32, device=dev)
         self._over_budget = wp.zeros(1, dtype=wp.int32, device=dev)
         self.reorder = self.grid == "dense" and self.search != "all-pairs"
@@ -500,15 +505,10 @@ class Solver:
         if self.search == "all-pairs":
             return
         if self.grid == "dense":
-            self._call(lambda: self.sort_keys(n))
-            if m.device.is_cuda:  # a binary search per row, then one per cell within its row
-                cells_x = m.grid_dims[0]
-                self._launch(grid_kernels.row_bounds, m.row_count + 1,
-                             inputs=[self.cell_key, n, cells_x * m.x_bins], outputs=[self.row_start])
-                self._launch(grid_kernels.bin_bounds, m.bin_cells,
-                             inputs=[self.cell_key, self.row_start, m.x_bins, cells_x, m.bin_cells],
-                             outputs=[self.bin_start])
-            else:  # one walk over the sorted keys
+            if m.device.is_cuda:  # the counting sort gives the bins' starts too
+                self.sort_keys(n)
+            else:  # the insertion sort, then one walk over the sorted keys
+                self._call(lambda: self.sort_keys(n))
                 self._launch(grid_kernels.bin_bounds_serial, 1,
                              inputs=[self.cell_key, n, m.bin_count], outputs=[self.bin_start])
         else:
@@ -520,24 +520,54 @@ class Solver:
                                  self._over_budget])
 
     def sort_keys(self, count: int | None = None) -> None:
-        """Sort the slots stably by their binned keys (dense grid).
+        """Sort the slots stably by their binned keys (dense grid): ``sorted_index`` holds the
+        order and ``cell_key`` the sorted keys.
 
-        CUDA: a radix sort over only the bits a key can have (bins and the sentinel): fewer
-        passes. CPU: an insertion sort first, since the keys come nearly sorted (the particles are
-        in the last step's cell order; 0.05 against 0.2 ms for dam_break_2d's 9,354 particles),
-        and the radix sort only where that ran over its budget of moves (the first step). Both
-        give the one stable order. ``count``: the leading slots to sort (default ``sort_count``,
-        the step's: the fluid in the split layout).
+        CUDA: a counting sort (:meth:`counting_sort`), which also fills the bins' starts. CPU: an
+        insertion sort, since the keys come nearly sorted (the particles are in the last step's
+        cell order; 0.05 against 0.2 ms for dam_break_2d's 9,354 particles), and a radix sort
+        over only the bits a key can have only where that ran over its budget of moves (the first
+        step). All give the one stable order. ``count``: the leading slots to sort (default
+        ``sort_count``, the step's: the fluid in the split layout).
         """
         m = self.model
         count = self.sort_count if count is None else int(count)
-        if self._insertion_sort is not None:
-            cmd = self._insertion_sort if count == self.sort_count else self._pack_insertion_sort(count)
-            cmd.launch()
-            if not self._over_budget.numpy()[0]:
-                return
+        if m.device.is_cuda:
+            self.counting_sort(count)
+            return
+        cmd = self._insertion_sort if count == self.sort_count else self._pack_insertion_sort(count)
+        cmd.launch()
+        if not self._over_budget.numpy()[0]:
+            return
         end_bit = max(1, int(m.bin_count).bit_length())
         wp.utils.radix_sort_pairs(self.cell_key, self.sorted_index, count, 0, end_bit)
+
+    def counting_sort(self, count: int) -> None:
+        """Stable counting sort of the leading ``count`` slots by ``cell_key``, and the bins'
+        starts in ``bin_start`` (CUDA's sort; it runs on the CPU device too, on one thread).
+
+        Clear the bins' counts; count each bin, giving each slot a place in its bin in the order
+        the atomics come; scan the counts into the bins' starts, and the retired slots' flags into
+        their places after the last bin; scatter; then order each bin's few slots by slot, which
+        makes the result the stable sort's, the same on every run. It replaces a radix sort and a
+        binary search per row and per cell for the starts (0.14 + 0.13 ms per step at 2.68M
+        particles on an NVIDIA H200).
+        """
+        m = self.model
+        dev, bins, n = m.device, m.bin_count, m.particle_count
+        keys, order = self.cell_key[:count], self.sorted_index[:count]
+        placed_index, placed_key = self.sorted_index[n:n + count], self.cell_key[n:n + count]
+        rank, retired = self._bin_rank[:count], self._retired[:count]
+        starts = self.bin_start[:bins + 1]
+        self._bin_fill.zero_()
+        wp.launch(grid_kernels.count_bins, count, inputs=[keys, bins], outputs=[self._bin_fill, rank, retired],
+                  device=dev)
+        wp.utils.array_scan(self._bin_fill, starts, inclusive=False)
+        wp.utils.array_scan(retired, order, inclusive=False)  # scratch until the last pass
+        wp.launch(grid_kernels.place_in_bins, count, inputs=[keys, rank, order, starts, bins],
+                  outputs=[placed_index, placed_key], device=dev)
+        wp.launch(grid_kernels.order_within_bins, count, inputs=[placed_index, placed_key, starts, bins],
+                  outputs=[order, keys], device=dev)
 
     def gather(self, name: str, x: wp.array, data, kind: wp.array | None = None, cell_order: bool = False) -> None:
         """Launch neighbour pass ``name`` over positions x (a grid for x must have been built).

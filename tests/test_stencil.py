@@ -1,4 +1,4 @@
-"""The dense grid's clipped stencil, its bounds kernels, lanes per particle, and the CPU device's
+"""The dense grid's clipped stencil, its sorts and bounds kernels, lanes per particle, and the CPU device's
 worker threads and recorded steps.
 
 The references here cannot share the code under test's shortcuts: the whole 3^d cubes (every
@@ -64,36 +64,68 @@ def test_x_slabs_change_only_the_summation_order(device):
     assert np.abs(slabs - cubes).max() < 1e-4 * scene.l0
 
 
-def test_bin_bounds_kernels_agree_with_numpy():
-    """Both bounds kernels (a binary search per row, then per cell within its row; and the CPU's
-    one walk) give numpy's first slot of every bin, empty bins and rows and the sentinel of
+def test_bin_bounds_serial_agrees_with_numpy():
+    """The CPU's bounds walk gives numpy's first slot of every bin, empty bins and the sentinel of
     retired particles included."""
     rng = np.random.default_rng(3)
-    rows, cells_x, x_bins, n = 10, 5, 4, 300
-    cells = rows * cells_x
-    bins = cells * x_bins
-    keys = np.sort(np.concatenate([rng.integers(0, bins // 2, n - 20), rng.integers(bins - 8, bins, 10),
-                                   np.full(10, bins)])).astype(np.int32)  # a gap, a dense end, 10 retired
+    bins, n = 200, 300
+    keys = np.sort(np.concatenate([rng.integers(5, bins // 2, n - 20), rng.integers(bins - 8, bins, 10),
+                                   np.full(10, bins)])).astype(np.int32)  # empty first bins, a gap, 10 retired
     ref = np.searchsorted(keys, np.arange(bins + 1), side="left")
-    ref[bins] = np.count_nonzero(keys < bins)
     key_arr = wp.array(keys, dtype=wp.int32, device="cpu")
-    a = wp.full(bins + 1, -1, dtype=wp.int32, device="cpu")
     b = wp.full(bins + 1, -1, dtype=wp.int32, device="cpu")
-    row_start = wp.full(rows + 1, -1, dtype=wp.int32, device="cpu")
-    wp.launch(grid_kernels.row_bounds, dim=rows + 1, inputs=[key_arr, n, cells_x * x_bins], outputs=[row_start],
-              device="cpu")
-    np.testing.assert_array_equal(row_start.numpy(), ref[:: cells_x * x_bins])
-    wp.launch(grid_kernels.bin_bounds, dim=cells, inputs=[key_arr, row_start, x_bins, cells_x, cells], outputs=[a],
-              device="cpu")
     wp.launch(grid_kernels.bin_bounds_serial, dim=1, inputs=[key_arr, n, bins], outputs=[b], device="cpu")
-    np.testing.assert_array_equal(a.numpy(), ref)
     np.testing.assert_array_equal(b.numpy(), ref)
+
+
+@pytest.mark.parametrize("count", ["all", "leading"])
+def test_counting_sort_gives_numpy_stable_order_and_bin_starts(count, device):
+    """CUDA's counting sort (run here on the device under test) orders the slots as numpy's
+    stable argsort, with crowded bins, equal keys and retired particles (the sentinel key) spread
+    through the slots, and its bins' starts are numpy's first slot of every bin."""
+    sim = mpswarp.Simulation(small_scene(particle_spacing=0.146 / 16), device=device)
+    solver, m = sim.solver, sim.model
+    n, bins = m.particle_count, m.bin_count
+    k = n if count == "all" else n // 3
+    rng = np.random.default_rng(11)
+    # ~1 particle a bin, 40 in one bin, 25 retired, shuffled
+    keys = np.concatenate([rng.integers(0, min(bins, k), k - 65), np.full(40, bins // 2), np.full(25, bins)])
+    keys = rng.permutation(keys).astype(np.int32)
+    solver.cell_key.assign(np.concatenate([keys, np.zeros(2 * n - k, np.int32)]))
+    solver.sorted_index.fill_(-1)
+    solver.bin_start.fill_(-1)
+    solver.counting_sort(k)
+    ref = np.argsort(keys, kind="stable")
+    np.testing.assert_array_equal(solver.sorted_index.numpy()[:k], ref)
+    np.testing.assert_array_equal(solver.cell_key.numpy()[:k], keys[ref])
+    starts = np.searchsorted(keys[ref], np.arange(bins + 1), side="left")
+    np.testing.assert_array_equal(solver.bin_start.numpy()[:bins + 1], starts)
+
+
+def test_order_within_bins_undoes_any_order_of_the_atomics():
+    """The counting sort's last pass orders each bin's slots by slot whatever order they were
+    scattered in (on the CPU the atomics come in slot order, so the whole sort cannot show it)."""
+    rng = np.random.default_rng(4)
+    bins, n = 50, 400
+    keys = np.concatenate([rng.integers(0, bins, n - 30), np.full(30, bins)]).astype(np.int32)
+    ref = np.argsort(keys, kind="stable")
+    starts = np.searchsorted(keys[ref], np.arange(bins + 1), side="left").astype(np.int32)
+    placed = ref.copy()
+    for b in range(bins):  # each bin's slots in a random order; the retired ones stay in slot order
+        placed[starts[b]: starts[b + 1]] = rng.permutation(placed[starts[b]: starts[b + 1]])
+    assert not np.array_equal(placed, ref)
+    arr = lambda a: wp.array(np.asarray(a, np.int32), dtype=wp.int32, device="cpu")  # noqa: E731
+    order, sorted_key = arr(np.full(n, -1)), arr(np.full(n, -1))
+    wp.launch(grid_kernels.order_within_bins, n, inputs=[arr(placed), arr(keys[placed]), arr(starts), bins],
+              outputs=[order, sorted_key], device="cpu")
+    np.testing.assert_array_equal(order.numpy(), ref)
+    np.testing.assert_array_equal(sorted_key.numpy(), keys[ref])
 
 
 @pytest.mark.parametrize("order", ["nearly sorted", "shuffled"])
 def test_sort_gives_numpy_stable_order(order, device):
     """The step's sort (on the CPU an insertion sort, with the radix sort after it where it runs
-    over its budget of moves; on CUDA the radix sort) orders the slots as numpy's stable argsort,
+    over its budget of moves; on CUDA the counting sort) orders the slots as numpy's stable argsort,
     equal keys and retired particles (the sentinel key) included."""
     sim = mpswarp.Simulation(small_scene(particle_spacing=0.146 / 16), device=device)
     solver, m = sim.solver, sim.model
