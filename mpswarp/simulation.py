@@ -135,16 +135,17 @@ class Simulation:
         self._graphs = None
 
     def _step_once(self) -> None:
-        if self.use_graph:
-            if self._graphs is None and self.step_count > 0:
-                self._capture()
-            if self._graphs is not None:
-                wp.capture_launch(self._graphs[self._current])
-                self._current ^= 1
-                self.step_count += 1
-                return
         a, b = self._states[self._current], self._states[self._current ^ 1]
-        self.solver.step(a, b, self.dt)
+        # A captured step reads the grid and lists that the step before it built, so it replays
+        # only from a state that the solver's last step produced: not the first step, nor one
+        # after a diagnostic grid build (Solver.count_neighbors), which run as launches.
+        if self.use_graph and self.solver.built_by_last_step(a):
+            if self._graphs is None:
+                self._capture()
+            wp.capture_launch(self._graphs[self._current])
+            self.solver.replayed(b)
+        else:
+            self.solver.step(a, b, self.dt)
         self._current ^= 1
         self.step_count += 1
 
@@ -157,6 +158,8 @@ class Simulation:
                 self.solver.step(self._states[k], self._states[k ^ 1], self.dt)
             graphs[k] = capture.graph
         self._graphs = graphs
+        # the replays start from the current state again
+        self.solver.replayed(self._states[self._current])
 
     def step(self, count: int = 1, check: bool = True) -> None:
         """Take ``count`` steps of dt, then run the device checks once.

@@ -363,6 +363,16 @@ class Solver:
         self._run_step(state_in, state_out, dt)
         self._grid_state = state_out
 
+    def built_by_last_step(self, state: State) -> bool:
+        """Whether this solver's last step produced ``state`` (and built the grid and lists that
+        a step from it reads), so that a captured step from it may replay."""
+        return self._grid_state is state
+
+    def replayed(self, state_out: State) -> None:
+        """A captured step into ``state_out`` was replayed (or the captures, in replay order,
+        ended with one into it): the grid and lists are that step's."""
+        self._grid_state = state_out
+
     def _run_step(self, state_in: State, state_out: State, dt: float) -> None:
         if self.model.device.is_cuda:
             self._step(state_in, state_out, dt)

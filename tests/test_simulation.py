@@ -84,3 +84,29 @@ def test_nan_stops_the_run(device):
     sim.state.particle_x.assign(x)
     with pytest.raises(SimulationError, match="non-finite"):
         sim.step(1)
+
+
+def test_graph_replays_after_a_recapture_and_a_diagnostic_grid(cuda_device):
+    """The captured steps replay only from a state whose grid and lists the last step built: a
+    recapture after an odd number of replays (changing a setting drops the graphs) starts from the
+    right state, and a diagnostic grid build between replays (count_neighbors, with the lists
+    marked stale as a fast step marks them) sends the next step through the launches, which build
+    the grid again first. The run stays the uncaptured one (to float32 rounding: the rebuilt grid
+    may order a row's particles differently)."""
+    import warp as wp
+
+    # a strong viscosity, so that a viscosity pass over the wrong grid shows
+    scene = small_scene(particle_spacing=0.146 / 16, physics={"artificial_viscosity": 0.1})
+    plain = mpswarp.Simulation(scene, device=cuda_device, use_graph=False)
+    plain.step(16)
+    sim = mpswarp.Simulation(scene, device=cuda_device)
+    assert sim.use_graph
+    sim.step(4)  # one step of launches, then 3 replays: the other state than the captures began at
+    sim.set_neighbor_list(True)  # the graphs are captured again, from the state after 4 steps
+    sim.step(5)
+    x = wp.array(sim.model.initial_x, dtype=wp.vec3, device=cuda_device)
+    assert sim.solver.count_neighbors(x).max() > 0
+    sim.solver.neighbor_grid.list_stale.fill_(1)  # the next viscosity pass reads the grid
+    sim.step(7)
+    assert sim.step_count == plain.step_count
+    assert np.abs(sim.particle_positions() - plain.particle_positions()).max() < 1e-5 * scene.l0
