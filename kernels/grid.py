@@ -28,6 +28,8 @@ def bin_particles(
     sentinel: int,
     ids: wp.array[wp.int32],
     first: int,
+    count: int,
+    chunk: int,
     kind: wp.array[wp.int32],
     cell_key: wp.array[wp.int32],
     sorted_index: wp.array[wp.int32],
@@ -42,46 +44,52 @@ def bin_particles(
     along the row, by x-slab (``g.x_bins`` per cell): key = row * dims_x * x_bins + slab, so that
     a row is one run of keys.
     """
-    i = first + wp.tid()  # thread t bins slot first + t
-    k = kind[i]
-    xi = wp.vec3(0.0)
-    if k == FLUID:
-        xi = x[i]
-        finite = wp.isfinite(xi)
-        inside = (
-            xi[0] >= c.box_lo[0] and xi[0] <= c.box_hi[0]
-            and xi[1] >= c.box_lo[1] and xi[1] <= c.box_hi[1]
-            and xi[2] >= c.box_lo[2] and xi[2] <= c.box_hi[2]
-        )
-        if not finite:
-            wp.atomic_add(status, STATUS_NAN_COUNT, 1)
-            wp.atomic_min(status, STATUS_NAN_PARTICLE, ids[i])
-            wp.atomic_min(status, STATUS_NAN_STEP, status[STATUS_STEP])
-        elif not inside:
-            wp.atomic_add(status, STATUS_ESCAPED_COUNT, 1)
-            wp.atomic_min(status, STATUS_ESCAPED_PARTICLE, ids[i])
-            wp.atomic_min(status, STATUS_ESCAPED_STEP, status[STATUS_STEP])
-        if not (finite and inside):
-            # Out of every neighbour sum from now on; the host decides whether that is an error.
-            kind[i] = RETIRED
-            k = RETIRED
-    else:  # loaded only here: a fluid particle reads x alone
-        xi = x_rest[i]
-    key = sentinel
-    if k != RETIRED:
-        q = (xi - g.origin) * g.inv_cell
-        bins_x = g.dims[0] * g.x_bins
-        bx = wp.clamp(int(wp.floor(q[0] * float(g.x_bins))), 0, bins_x - 1)
-        ry = wp.clamp(int(wp.floor(q[1] * g.row_scale[0])), 0, g.row_dims[0] - 1)
-        rz = wp.clamp(int(wp.floor(q[2] * g.row_scale[1])), 0, g.row_dims[1] - 1)
-        key = (rz * g.row_dims[0] + ry) * bins_x + bx
-        if k == FLUID and g.wall_skip != 0:
-            cy = wp.clamp(int(wp.floor(q[1])), 0, g.dims[1] - 1)
-            cz = wp.clamp(int(wp.floor(q[2])), 0, g.dims[2] - 1)
-            # every writer writes 1: no race to lose
-            g.cell_fluid[(cz * g.dims[1] + cy) * g.dims[0] + bx // g.x_bins] = 1
-    cell_key[i] = key
-    sorted_index[i] = i
+    # thread t bins slots first + [t chunk, (t + 1) chunk) below first + count (see
+    # Solver.items_per_thread: a chunk on the CPU, one slot on CUDA)
+    t = wp.tid()
+    i = first + t * chunk
+    end = first + wp.min((t + 1) * chunk, count)
+    while i < end:
+        k = kind[i]
+        xi = wp.vec3(0.0)
+        if k == FLUID:
+            xi = x[i]
+            finite = wp.isfinite(xi)
+            inside = (
+                xi[0] >= c.box_lo[0] and xi[0] <= c.box_hi[0]
+                and xi[1] >= c.box_lo[1] and xi[1] <= c.box_hi[1]
+                and xi[2] >= c.box_lo[2] and xi[2] <= c.box_hi[2]
+            )
+            if not finite:
+                wp.atomic_add(status, STATUS_NAN_COUNT, 1)
+                wp.atomic_min(status, STATUS_NAN_PARTICLE, ids[i])
+                wp.atomic_min(status, STATUS_NAN_STEP, status[STATUS_STEP])
+            elif not inside:
+                wp.atomic_add(status, STATUS_ESCAPED_COUNT, 1)
+                wp.atomic_min(status, STATUS_ESCAPED_PARTICLE, ids[i])
+                wp.atomic_min(status, STATUS_ESCAPED_STEP, status[STATUS_STEP])
+            if not (finite and inside):
+                # Out of every neighbour sum from now on; the host decides whether that is an error.
+                kind[i] = RETIRED
+                k = RETIRED
+        else:  # loaded only here: a fluid particle reads x alone
+            xi = x_rest[i]
+        key = sentinel
+        if k != RETIRED:
+            q = (xi - g.origin) * g.inv_cell
+            bins_x = g.dims[0] * g.x_bins
+            bx = wp.clamp(int(wp.floor(q[0] * float(g.x_bins))), 0, bins_x - 1)
+            ry = wp.clamp(int(wp.floor(q[1] * g.row_scale[0])), 0, g.row_dims[0] - 1)
+            rz = wp.clamp(int(wp.floor(q[2] * g.row_scale[1])), 0, g.row_dims[1] - 1)
+            key = (rz * g.row_dims[0] + ry) * bins_x + bx
+            if k == FLUID and g.wall_skip != 0:
+                cy = wp.clamp(int(wp.floor(q[1])), 0, g.dims[1] - 1)
+                cz = wp.clamp(int(wp.floor(q[2])), 0, g.dims[2] - 1)
+                # every writer writes 1: no race to lose
+                g.cell_fluid[(cz * g.dims[1] + cy) * g.dims[0] + bx // g.x_bins] = 1
+        cell_key[i] = key
+        sorted_index[i] = i
+        i += 1
 
 
 @wp.kernel
@@ -166,23 +174,29 @@ def bin_bounds_serial(
     count: int,
     bins: int,
     bin_start: wp.array[wp.int32],
+    tail: wp.array[wp.int32],
 ):
-    """bin_start[b] = first sorted slot whose key is >= b, for every bin b and the sentinel, by
-    one thread walking the sorted keys once: the CPU's bounds, after its insertion sort.
+    """bin_start[b] = first sorted slot whose key is >= b, for every bin b up to the last
+    particle's, by one thread walking the sorted keys once: the CPU's bounds, after its
+    insertion sort.
 
-    O(N + bins) in one pass (one thread runs every kernel there; split over two workers, the walk
-    took longer with the hand-off than alone). CUDA's counting sort (:func:`count_bins`) gets the
-    same starts from a scan of the bins' counts.
+    Every later bin, the sentinel's included, starts at the first retired slot (``count`` if
+    none): tail = (the first bin not written, that slot), for the host to fill in one vectorised
+    fill (Solver.cpu_bin_bounds). This loop costs ~1 ns a bin, and most of the box's bins lie
+    above the fluid. CUDA's counting sort (:func:`count_bins`) gets the starts from a scan.
     """
     b = int(0)
-    for k in range(count):
-        key = wp.min(cell_key[k], bins)
+    k = int(0)
+    while k < count:
+        key = cell_key[k]
+        if key >= bins:  # the first retired slot: the keys are sorted
+            break
         while b <= key:
             bin_start[b] = k
             b += 1
-    while b <= bins:
-        bin_start[b] = count
-        b += 1
+        k += 1
+    tail[0] = b
+    tail[1] = k
 
 
 @wp.kernel
@@ -231,6 +245,8 @@ def permute_to_cells(
     kind: wp.array[wp.int32],
     ids: wp.array[wp.int32],
     first: int,
+    count: int,
+    chunk: int,
     x_sorted: wp.array[wp.vec3],
     u_sorted: wp.array[wp.vec3],
     kind_sorted: wp.array[wp.int32],
@@ -247,29 +263,34 @@ def permute_to_cells(
     A fluid particle takes its x and u; the particles that no pass moves (walls, dummies and
     retired fluid: those binning just retired keep their position before the step, ``x_rest``)
     are written into the step's other position and velocity buffers too, at rest, since their
-    slots change with every sort. Thread t fills slot first + t.
+    slots change with every sort. Thread t fills slots first + [t chunk, (t + 1) chunk) below
+    first + count (``Solver.items_per_thread``).
     """
-    k = first + wp.tid()
-    src = order[k]
-    kk = kind[src]
-    kind_sorted[k] = kk
-    ids_sorted[k] = ids[src]
-    if kk == FLUID:
-        x_sorted[k] = x[src]
-        u_sorted[k] = u[src]
-    else:
-        xk = x_rest[src]
-        zero = wp.vec3(0.0)
-        x_sorted[k] = xk
-        u_sorted[k] = zero
-        x_fixed_a[k] = xk
-        x_fixed_b[k] = xk
-        x_fixed_c[k] = xk
-        u_fixed_a[k] = zero
-        u_fixed_b[k] = zero
-        u_fixed_c[k] = zero
-    # The passes read neighbours through the order array: in cell order it is the identity.
-    order[k] = k
+    t = wp.tid()
+    k = first + t * chunk
+    end = first + wp.min((t + 1) * chunk, count)
+    while k < end:
+        src = order[k]
+        kk = kind[src]
+        kind_sorted[k] = kk
+        ids_sorted[k] = ids[src]
+        if kk == FLUID:
+            x_sorted[k] = x[src]
+            u_sorted[k] = u[src]
+        else:
+            xk = x_rest[src]
+            zero = wp.vec3(0.0)
+            x_sorted[k] = xk
+            u_sorted[k] = zero
+            x_fixed_a[k] = xk
+            x_fixed_b[k] = xk
+            x_fixed_c[k] = xk
+            u_fixed_a[k] = zero
+            u_fixed_b[k] = zero
+            u_fixed_c[k] = zero
+        # The passes read neighbours through the order array: in cell order it is the identity.
+        order[k] = k
+        k += 1
 
 
 @wp.kernel

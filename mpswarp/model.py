@@ -222,7 +222,7 @@ class Model:
         xd = wp.array(x, dtype=wp.vec3, device=dev)
         wp.launch(grid_kernels.bin_particles, dim=n, device=dev,
                   inputs=[xd, xd, self.constants, self.grid_struct(),
-                          self.bin_count, wp.array(np.arange(n, dtype=np.int32), dtype=wp.int32, device=dev), 0],
+                          self.bin_count, wp.array(np.arange(n, dtype=np.int32), dtype=wp.int32, device=dev), 0, n, 1],
                   outputs=[wp.array(kinds, dtype=wp.int32, device=dev), keys,
                            wp.zeros(n, dtype=wp.int32, device=dev), wp.zeros(STATUS_SIZE, dtype=wp.int32, device=dev)])
         static = keys.numpy()[nf:]

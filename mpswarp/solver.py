@@ -103,6 +103,15 @@ class _HandOff:
             raise error
 
 
+# Slots per thread of the binning and gather kernels on the CPU device. Warp's CPU launch calls a
+# kernel once per thread and, for each array argument, sets up its view on every call: ~9 ns a
+# call for the gather's 17 arrays, against ~8 ns of work per slot. A thread looping over a chunk
+# of slots pays it once per chunk (the gather: 58 against 119 us for 6,962 slots, one worker).
+# The neighbour passes take few array arguments (the grid's arrays sit in a struct) and gain
+# nothing from it (measured: within 2 %).
+CPU_SLOTS_PER_THREAD = 64
+
+
 def _struct_copy(value):
     """A new Warp struct instance with the same field values (arrays shared, not copied)."""
     copy = type(value)()
@@ -181,6 +190,7 @@ class Solver:
         self._retired = wp.zeros(n if dense else 1, dtype=wp.int32, device=dev)
         self.status = wp.array(_STATUS_INIT, dtype=wp.int32, device=dev)
         self._over_budget = wp.zeros(1, dtype=wp.int32, device=dev)
+        self._bounds_tail = wp.zeros(2, dtype=wp.int32, device=dev)  # cpu_bin_bounds
         self.reorder = self.grid == "dense" and self.search != "all-pairs"
         # The split layout: walls and dummies keep their slots (the model's cell order) in every
         # buffer, and each step bins, sorts and gathers the fluid only (slots [0, fluid_count)).
@@ -193,6 +203,8 @@ class Solver:
         self._programs = {}  # CPU: recorded steps by (state_in, state_out, dt)
         self._recording = None
         self.workers = 1 if dev.is_cuda else max(1, int(workers or cpu_workers()))
+        # slots per thread of the chunked grid kernels (binning, the gather into cell order)
+        self.slots_per_thread = 1 if dev.is_cuda else CPU_SLOTS_PER_THREAD
         self._pool = _HandOff(self.workers - 1) if self.workers > 1 else None
         # Warp's CPU atomics are plain read-modify-writes: each worker raises its flags in its own
         # status array (kept at the same step count), and read_status merges them.
@@ -403,9 +415,9 @@ class Solver:
         if self.reorder:  # into the grid's cell order, through scratch the step overwrites anyway:
             # its r* buffers, the sort keys (already turned into bin starts) and the neighbour counts
             x, u, kind, ids = self.x_star, self.u_star, self.cell_key, self.neighbor_count
-            self._launch_ranges(grid_kernels.permute_to_cells, self.sort_count, lambda w, first, stride: (
+            self._launch_ranges(grid_kernels.permute_to_cells, self.sort_count, lambda w, first, stride, count: (
                 [self.sorted_index, state.particle_x, state.particle_u, state.particle_x, state.particle_kind,
-                 state.particle_id, first], [x, u, kind, ids, x, x, x, u, u, u]))
+                 state.particle_id, first, count, self.slots_per_thread], [x, u, kind, ids, x, x, x, u, u, u]))
             count = self.sort_count
             for src, dst in ((x, state.particle_x), (u, state.particle_u), (kind, state.particle_kind),
                              (ids, state.particle_id)):
@@ -463,8 +475,9 @@ class Solver:
         if self.reorder:
             outputs = [self.x_star, self.u_star, kind, ids, x_corr, state_out.particle_x, x_corr, u_corr,
                        state_out.particle_u, u_corr]
-            self._launch_ranges(grid_kernels.permute_to_cells, self.sort_count, lambda w, first, stride: (
-                [self.sorted_index, self.x_pred, self.u_pred, x_in, kind_in, ids_in, first], outputs))
+            self._launch_ranges(grid_kernels.permute_to_cells, self.sort_count, lambda w, first, stride, count: (
+                [self.sorted_index, self.x_pred, self.u_pred, x_in, kind_in, ids_in, first, count,
+                 self.slots_per_thread], outputs))
         else:
             self._call(lambda: (wp.copy(kind, kind_in), wp.copy(ids, ids_in)))
 
@@ -509,8 +522,9 @@ class Solver:
         kind = m.particle_kind if kind is None else kind
         ids = self.identity if ids is None else ids
         # split over the CPU's workers, each raising flags in its own status array
-        self._launch_ranges(grid_kernels.bin_particles, n, lambda w, first, stride: (
-            [x, x if x_rest is None else x_rest, m.constants, self.neighbor_grid, m.bin_count, ids, first],
+        self._launch_ranges(grid_kernels.bin_particles, n, lambda w, first, stride, count: (
+            [x, x if x_rest is None else x_rest, m.constants, self.neighbor_grid, m.bin_count, ids, first, count,
+             self.slots_per_thread],
             [kind, self.cell_key, self.sorted_index, self.worker_status[w]]))
         if self.search == "all-pairs":
             return
@@ -519,10 +533,28 @@ class Solver:
                 self.sort_keys(n)
             else:  # the insertion sort, then one walk over the sorted keys
                 self._call(lambda: self.sort_keys(n))
-                self._launch(grid_kernels.bin_bounds_serial, 1,
-                             inputs=[self.cell_key, n, m.bin_count], outputs=[self.bin_start])
+                self._call(self._pack_cpu_bin_bounds(n))
         else:
             self._call(lambda: self.hash_grid.build(x, m.cell_size))
+
+    def _pack_cpu_bin_bounds(self, count: int):
+        """The CPU's bin starts of the leading ``count`` sorted slots, as a call: the walk over the
+        keys up to the last particle's bin, packed once, then a numpy fill of the bins after it
+        (the arrays are host memory: numpy views them in place)."""
+        m = self.model
+        walk = wp.launch(grid_kernels.bin_bounds_serial, 1, device=m.device, record_cmd=True,
+                         inputs=[self.cell_key, count, m.bin_count], outputs=[self.bin_start, self._bounds_tail])
+        starts, tail = self.bin_start.numpy()[:m.bin_count + 1], self._bounds_tail.numpy()
+
+        def run():
+            walk.launch()
+            starts[tail[0]:] = tail[1]
+
+        return run
+
+    def cpu_bin_bounds(self, count: int) -> None:
+        """bin_start from the sorted keys of the leading ``count`` slots, on the CPU device."""
+        self._pack_cpu_bin_bounds(count)()
 
     def _pack_insertion_sort(self, count: int):
         return wp.launch(grid_kernels.sort_nearly_sorted, 1, device=self.model.device, record_cmd=True,
@@ -620,7 +652,7 @@ class Solver:
         data = inputs[-1]
         flags = getattr(data, "status", None)
 
-        def args(w, first, stride):
+        def args(w, first, stride, count):
             d = data
             if flags is not None and w > 0:
                 # A launch reads its struct arguments when it runs (a recorded one at every replay),
@@ -637,11 +669,13 @@ class Solver:
         """Launch a kernel whose thread t handles item first + t * stride, split on the CPU into one
         range per worker: contiguous (stride 1), or with ``strided`` every workers-th item; with
         ``split_at``, a range of [0, split_at) and one of [split_at, dim) per worker, run one
-        after the other. ``args(worker, first, stride)`` gives (inputs, outputs) and is called just
-        before that worker's launch is packed."""
+        after the other. ``args(worker, first, stride, count)`` gives (inputs, outputs) and is
+        called just before that worker's launch is packed. A chunked kernel (binning, the gather)
+        takes ``slots_per_thread`` slots a thread."""
         workers = self.workers
         if workers == 1 or dim < 2 * workers:
-            self._launch(kernel, dim, *args(0, 0, 1), block_dim=block_dim)
+            inputs, outputs = args(0, 0, 1, dim)
+            self._launch(kernel, self._launch_dim(kernel, dim), inputs, outputs, block_dim=block_dim)
             return
         ranges = [[] for _ in range(workers)]
         if strided:
@@ -656,12 +690,18 @@ class Solver:
         for w, parts in enumerate(ranges):
             cmds = []
             for first, stride, count in parts:
-                inputs, outputs = args(w, first, stride)
+                inputs, outputs = args(w, first, stride, count)
                 if count > 0:
-                    cmds.append(wp.launch(kernel, dim=count, device=self.model.device,
+                    cmds.append(wp.launch(kernel, dim=self._launch_dim(kernel, count), device=self.model.device,
                                           inputs=inputs, outputs=list(outputs), record_cmd=True))
             launches.append(cmds)
         self._call(self._run_together(launches))
+
+    def _launch_dim(self, kernel, count: int) -> int:
+        """Threads for ``count`` slots of ``kernel``."""
+        if kernel in (grid_kernels.bin_particles, grid_kernels.permute_to_cells):
+            return -(-count // self.slots_per_thread)
+        return count
 
     def _run_together(self, launches):
         """A call that runs each worker's packed CPU launches, the workers at once: the first's on
@@ -718,5 +758,5 @@ class Solver:
         m = self.model
         wp.launch(grid_kernels.bin_particles, dim=m.particle_count, device=m.device,
                   inputs=[state.particle_x, state.particle_x, m.constants, self.neighbor_grid, m.bin_count,
-                          state.particle_id, 0],
+                          state.particle_id, 0, m.particle_count, 1],
                   outputs=[state.particle_kind, self.cell_key, self.sorted_index, self.status])

@@ -64,18 +64,25 @@ def test_x_slabs_change_only_the_summation_order(device):
     assert np.abs(slabs - cubes).max() < 1e-4 * scene.l0
 
 
-def test_bin_bounds_serial_agrees_with_numpy():
-    """The CPU's bounds walk gives numpy's first slot of every bin, empty bins and the sentinel of
-    retired particles included."""
+@pytest.mark.parametrize("retired", [0, 10])
+def test_cpu_bin_bounds_agree_with_numpy(retired):
+    """The CPU's bounds (a walk over the sorted keys, then a fill of the bins after the last
+    particle's) give numpy's first slot of every bin: empty first bins, a gap, a dense end, the
+    empty bins above the particles and the sentinel of retired particles included, over starts
+    left from another layout."""
+    sim = mpswarp.Simulation(small_scene(particle_spacing=0.146 / 16), device="cpu")
+    solver, bins = sim.solver, sim.model.bin_count
     rng = np.random.default_rng(3)
-    bins, n = 200, 300
-    keys = np.sort(np.concatenate([rng.integers(5, bins // 2, n - 20), rng.integers(bins - 8, bins, 10),
-                                   np.full(10, bins)])).astype(np.int32)  # empty first bins, a gap, 10 retired
+    n = 300
+    keys = np.concatenate([rng.integers(5, bins // 3, n - 20 - retired), rng.integers(bins // 2 - 8, bins // 2, 20),
+                           np.full(retired, bins)])
+    keys = np.sort(keys).astype(np.int32)
     ref = np.searchsorted(keys, np.arange(bins + 1), side="left")
-    key_arr = wp.array(keys, dtype=wp.int32, device="cpu")
-    b = wp.full(bins + 1, -1, dtype=wp.int32, device="cpu")
-    wp.launch(grid_kernels.bin_bounds_serial, dim=1, inputs=[key_arr, n, bins], outputs=[b], device="cpu")
-    np.testing.assert_array_equal(b.numpy(), ref)
+    solver.cell_key.assign(np.concatenate([keys, np.zeros(solver.cell_key.shape[0] - n, np.int32)]))
+    solver.bin_start.fill_(-1)
+    solver.cpu_bin_bounds(n)
+    np.testing.assert_array_equal(solver.bin_start.numpy()[:bins + 1], ref)
+    assert np.all(solver.bin_start.numpy()[bins + 1:] == -1)  # the split layout's static starts: untouched
 
 
 @pytest.mark.parametrize("count", ["all", "leading"])
