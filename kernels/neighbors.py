@@ -61,6 +61,10 @@ GRIDS = ("dense", "hash", "all-pairs")
 SEARCHES = ("particle-loop", "cell-loop")
 
 _MODULE_OPTIONS = {"enable_backward": False, "optimization_level": 3}
+# The kinds the neighbour lists hold: those every pass that reads them sums over (density, which
+# records them, also sums the dummies, from the grid).
+LIST_KINDS = MASK_FLUID_WALL
+
 # A pass at the build positions reads candidates within re + this x l0: the clip's cell-unit
 # arithmetic rounds at ~1e-4 l0, and no pair within re may fall outside it.
 BUILD_REACH_PAD = 0.01
@@ -174,7 +178,9 @@ PASSES = (
 )
 
 
-def _make_visit(spec):
+def _make_visit(spec, check_kind=True):
+    """i's visit of candidate j. ``check_kind=False``: j is known to be a source (a listed
+    neighbour: the lists hold only LIST_KINDS), so its kind is not loaded."""
     pair = spec.pair
     data_type = spec.data_type
     acc_type = spec.acc_type
@@ -197,7 +203,9 @@ def _make_visit(spec):
             # Distance first: most candidates of the 3^d stencil lie beyond re, and their kind
             # need not be loaded at all.
             if r2 < c.re2 and r2 > c.coincident2:
-                if in_mask(kind[j], sources):
+                if wp.static(not check_kind):
+                    return pair(c, d, i, j, xij, r2, acc)
+                elif in_mask(kind[j], sources):
                     return pair(c, d, i, j, xij, r2, acc)
         return acc
 
@@ -545,9 +553,10 @@ def _make_kernel(spec, grid, search, module):
 def _make_list_kernel(spec, module):
     """Pass ``spec`` over the neighbour lists that the density pass recorded.
 
-    A list holds, in the grid loop's reading order, the j within re + LIST_SKIN l0 of i at r*,
-    where the grid was built, and the pass sums those of them its own test admits (within re
-    and so on), as the grid loop does:
+    A list holds, in the grid loop's reading order, the fluid and wall j (LIST_KINDS: what every
+    pass after density sums over; no dummies) within re + LIST_SKIN l0 of i at r*, where the
+    grid was built, and the pass sums those of them its own test admits (within re and so on),
+    as the grid loop does, without loading their kinds (but for the viscosity pass, below):
     - P_min and the gradient read r*: the j within re there are all listed;
     - the collision pass reads the corrected positions, each within the 0.2 l0 margin of r*, so
       its pairs, closer than the collision distance there, are within that + 0.4 l0 < re at r*;
@@ -558,13 +567,17 @@ def _make_list_kernel(spec, module):
     row's candidates in slot order, rows in turn, whatever the target's position). A particle
     whose list overflowed reads the grid.
     """
+    if int(spec.sources) != int(LIST_KINDS):
+        raise ValueError(f"the {spec.name} pass sums over other kinds than the lists hold")
+    may_be_stale = spec.reach == "moved"  # at positions after the lists' r*: the next step's
     process = _make_process(spec, "dense")
-    visit = _make_visit(spec)
+    # The next step's viscosity pass still loads the kinds: between steps the checks
+    # (Simulation.check) may retire a listed particle that left the box.
+    visit = _make_visit(spec, check_kind=may_be_stale)
     init = spec.init
     finish = spec.finish
     targets = spec.targets
     data_type = spec.data_type
-    may_be_stale = spec.reach == "moved"  # at positions after the lists' r*: the next step's
 
     @wp.kernel(module=module, name=f"{spec.name}_list")
     def kernel(
@@ -596,9 +609,9 @@ def _make_record_kernel(spec, module):
     """Pass ``spec`` (density) over the grid, recording each fluid particle's neighbour list.
 
     A fluid particle sums exactly as the grid loop does (same test, same order) and lists every
-    present j within re + LIST_SKIN l0 (the ones it summed among them; coincident ones too, which
-    may part by the next step), up to the capacity (its count is the true number: above
-    capacity the passes that read the list read the grid). A wall runs the same loop without listing,
+    fluid and wall j within re + LIST_SKIN l0 (LIST_KINDS; coincident ones too, which may part
+    by the next step; not the dummies, which only density sums), up to the capacity (its count
+    is the true number: above capacity the passes that read the list read the grid). A wall runs the same loop without listing,
     and with ``wall_skip`` only when a cell of its 3^d holds fluid: the others, whose pressure no
     fluid particle can read, get the pass's initial value (density: n = 0, P = 0). Walls and
     fluid share one loop, not one each: in cell order a warp near a wall holds both, and two
@@ -613,8 +626,10 @@ def _make_record_kernel(spec, module):
     @wp.func
     def record_span(
         g: NeighborGrid, c: Constants, d: data_type, x: wp.array[wp.vec3], kind: wp.array[wp.int32],
-        i: int, xi: wp.vec3, listed: bool, base: int, span: wp.vec2i, acc: float, count: int,
+        i: int, xi: wp.vec3, listed: bool, all_listable: bool, base: int, span: wp.vec2i, acc: float,
+        count: int,
     ):
+        # all_listable: the span holds fluid only (the split layout's fluid span), no kind to load
         j = span[0]
         while j < span[1]:  # (a range() loop also tests its step's sign every iteration)
             if j != i:
@@ -626,9 +641,10 @@ def _make_record_kernel(spec, module):
                         source = in_mask(kind[j], sources)
                     if source:
                         if listed:
-                            if count < g.list_capacity:
-                                g.list_index[base + count * g.list_stride_k] = j
-                            count += 1
+                            if all_listable or in_mask(kind[j], LIST_KINDS):
+                                if count < g.list_capacity:
+                                    g.list_index[base + count * g.list_stride_k] = j
+                                count += 1
                         if r2 < c.re2 and r2 > c.coincident2:  # visit's test, then visit's pair
                             acc = pair(c, d, i, j, xij, r2, acc)
             j += 1
@@ -663,14 +679,15 @@ def _make_record_kernel(spec, module):
                     parts = 1
             base = i * g.list_stride_i
             count = int(0)
+            fluid_span = g.split != 0  # the split layout's first span holds the fluid only
             for kz in range(rows[2], rows[3] + 1):
                 for ky in range(rows[0], rows[1] + 1):
                     bins = row_bins(g, q, rc, ky, kz)
-                    acc, count = record_span(g, c, d, x, kind, i, xi, listed, base, part_span(g, 0, bins),
-                                             acc, count)
+                    acc, count = record_span(g, c, d, x, kind, i, xi, listed, fluid_span, base,
+                                             part_span(g, 0, bins), acc, count)
                     if parts > 1:
-                        acc, count = record_span(g, c, d, x, kind, i, xi, listed, base, part_span(g, 1, bins),
-                                                 acc, count)
+                        acc, count = record_span(g, c, d, x, kind, i, xi, listed, False, base,
+                                                 part_span(g, 1, bins), acc, count)
             if listed:
                 g.list_count[i] = count
             finish(c, d, i, xi, acc)

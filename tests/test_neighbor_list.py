@@ -5,6 +5,8 @@ References: the same run with every pass reading the grid (the lists must give i
 bit: same pairs, same order), and a brute-force float64 distance test of every pair.
 """
 
+import dataclasses
+
 import numpy as np
 import pytest
 import warp as wp
@@ -109,11 +111,13 @@ def jittered(scene, amplitude=0.12, seed=3):
 
 @pytest.mark.parametrize("layout", ["slot-major", "particle-major"])
 def test_lists_hold_exactly_the_neighbours_within_the_list_reach(layout, device):
-    """After a step, a fluid slot's list is every present particle within re + LIST_SKIN l0 of
-    it at the temporary positions r* (the pairs density, P_min and the gradient sum there, and
-    those the next step's viscosity pass may need), in the grid's reading order, in either
-    layout; on jittered particles some lie between re and that reach. Walls hold no list."""
-    scene = scene_3d()
+    """After a step, a fluid slot's list is every fluid and wall particle within re + LIST_SKIN l0
+    of it at the temporary positions r* (the pairs P_min and the gradient sum there, and those
+    the collision model and the next step's viscosity pass may need; no dummy, which only
+    density sums), in the grid's reading order, in either layout; on jittered particles some lie
+    between re and that reach. Walls hold no list. One wall layer puts dummies within reach of
+    the fluid next to it."""
+    scene = dataclasses.replace(scene_3d(), tank=dataclasses.replace(scene_3d().tank, wall_layers=1))
     sim = mpswarp.Simulation(scene, device=device, particles=jittered(scene))
     sim.set_neighbor_list(True, layout)
     sim.step(1, check=False)  # the checks would bin the particles again: keep the step's keys
@@ -121,7 +125,11 @@ def test_lists_hold_exactly_the_neighbours_within_the_list_reach(layout, device)
     x = sim.solver.x_star.numpy().astype(np.float64)
     m = sim.model
     reach = m.re + LIST_SKIN * m.l0
-    assert_lists_hold(sim, x, reach, [FLUID, WALL, DUMMY])
+    assert_lists_hold(sim, x, reach, [FLUID, WALL])
+    kind = sim.state.particle_kind.numpy()
+    near_dummy = [i for i in np.flatnonzero(kind == FLUID)
+                  if (((x[kind == DUMMY] - x[i]) ** 2).sum(axis=1) < reach**2).any()]
+    assert near_dummy, "some fluid particle has a dummy within reach, which its list leaves out"
     beyond_re = [np.sqrt(((x[list_of(sim, i)] - x[i]) ** 2).sum(axis=1)).max() > m.re
                  for i in np.flatnonzero(sim.state.particle_kind.numpy() == FLUID)]
     assert np.mean(beyond_re) > 0.2
