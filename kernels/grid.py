@@ -45,7 +45,7 @@ def bin_particles(
     a row is one run of keys.
     """
     # thread t bins slots first + [t chunk, (t + 1) chunk) below first + count (see
-    # Solver.items_per_thread: a chunk on the CPU, one slot on CUDA)
+    # Solver.slots_per_thread: a chunk on the CPU, one slot on CUDA)
     t = wp.tid()
     i = first + t * chunk
     end = first + wp.min((t + 1) * chunk, count)
@@ -264,7 +264,7 @@ def permute_to_cells(
     retired fluid: those binning just retired keep their position before the step, ``x_rest``)
     are written into the step's other position and velocity buffers too, at rest, since their
     slots change with every sort. Thread t fills slots first + [t chunk, (t + 1) chunk) below
-    first + count (``Solver.items_per_thread``).
+    first + count (``Solver.slots_per_thread``).
     """
     t = wp.tid()
     k = first + t * chunk

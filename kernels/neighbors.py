@@ -19,8 +19,8 @@ P_min and gradient passes run at those positions, so they read candidates within
 against the clip's rounding) only; the collision pass, at the corrected positions, within its
 distance + the 0.2 l0 margin; the next step's viscosity pass, at that step's start positions,
 within re + the margin (one cell side). With the neighbour lists (dense grid, particle loop) the
-density pass lists each fluid particle's neighbours within re + LIST_SKIN l0, and every other
-pass reads the lists (``_make_list_kernel`` says why they hold each pass's pairs).
+density pass lists each fluid particle's fluid and wall neighbours within re + LIST_SKIN l0, and
+every other pass reads the lists (``_make_list_kernel`` says why they hold each pass's pairs).
 
 With the split layout (``NeighborGrid.split``, the CPU's default) the step's dense grid keeps the
 walls and dummies, which never move, in fixed slots after the fluid's, in cell order from the
@@ -93,9 +93,10 @@ class NeighborGrid:
     partial_v: wp.array[wp.vec3]
     partial_i: wp.array[wp.int32]
     # The step's neighbour lists (dense grid, particle loop, cell order): the density pass
-    # records each fluid particle's neighbours within re + LIST_SKIN l0 at r*, in the grid loop's
-    # reading order, for the passes after it and the next step's viscosity pass; entry k of slot
-    # i at list_index[i * list_stride_i + k * list_stride_k] (slot-major on a GPU: coalesced).
+    # records each fluid particle's fluid and wall neighbours within re + LIST_SKIN l0 at r*, in
+    # the grid loop's reading order, for the passes after it and the next step's viscosity pass;
+    # entry k of slot i at list_index[i * list_stride_i + k * list_stride_k] (slot-major on a
+    # GPU: coalesced).
     list_index: wp.array[wp.int32]
     list_count: wp.array[wp.int32]  # true count: above list_capacity the passes read the grid
     # 1: a particle moved more than LIST_SKIN l0 / 2 since the lists' r* (or there are no lists
@@ -611,11 +612,11 @@ def _make_record_kernel(spec, module):
     A fluid particle sums exactly as the grid loop does (same test, same order) and lists every
     fluid and wall j within re + LIST_SKIN l0 (LIST_KINDS; coincident ones too, which may part
     by the next step; not the dummies, which only density sums), up to the capacity (its count
-    is the true number: above capacity the passes that read the list read the grid). A wall runs the same loop without listing,
-    and with ``wall_skip`` only when a cell of its 3^d holds fluid: the others, whose pressure no
-    fluid particle can read, get the pass's initial value (density: n = 0, P = 0). Walls and
-    fluid share one loop, not one each: in cell order a warp near a wall holds both, and two
-    loops would run one after the other there.
+    is the true number: above capacity the passes that read the list read the grid). A wall runs
+    the same loop without listing, and with ``wall_skip`` only when a cell of its 3^d holds fluid:
+    the others, whose pressure no fluid particle can read, get the pass's initial value (density:
+    n = 0, P = 0). Walls and fluid share one loop, not one each: in cell order a warp near a wall
+    holds both, and two loops would run one after the other there.
     """
     pair, init, finish = spec.pair, spec.init, spec.finish
     targets, sources = spec.targets, spec.sources

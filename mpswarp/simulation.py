@@ -157,9 +157,7 @@ class Simulation:
             with wp.ScopedCapture(device=self.device) as capture:
                 self.solver.step(self._states[k], self._states[k ^ 1], self.dt)
             graphs[k] = capture.graph
-        self._graphs = graphs
-        # the replays start from the current state again
-        self.solver.replayed(self._states[self._current])
+        self._graphs = graphs  # the second capture left the solver at the current state again
 
     def step(self, count: int = 1, check: bool = True) -> None:
         """Take ``count`` steps of dt, then run the device checks once.

@@ -381,8 +381,7 @@ class Solver:
         return self._grid_state is state
 
     def replayed(self, state_out: State) -> None:
-        """A captured step into ``state_out`` was replayed (or the captures, in replay order,
-        ended with one into it): the grid and lists are that step's."""
+        """A captured step into ``state_out`` was replayed: the grid and lists are that step's."""
         self._grid_state = state_out
 
     def _run_step(self, state_in: State, state_out: State, dt: float) -> None:
@@ -415,9 +414,9 @@ class Solver:
         if self.reorder:  # into the grid's cell order, through scratch the step overwrites anyway:
             # its r* buffers, the sort keys (already turned into bin starts) and the neighbour counts
             x, u, kind, ids = self.x_star, self.u_star, self.cell_key, self.neighbor_count
-            self._launch_ranges(grid_kernels.permute_to_cells, self.sort_count, lambda w, first, stride, count: (
+            self._launch_ranges(grid_kernels.permute_to_cells, self.sort_count, lambda w, first, stride: (
                 [self.sorted_index, state.particle_x, state.particle_u, state.particle_x, state.particle_kind,
-                 state.particle_id, first, count, self.slots_per_thread], [x, u, kind, ids, x, x, x, u, u, u]))
+                 state.particle_id, first], [x, u, kind, ids, x, x, x, u, u, u]), chunk=self.slots_per_thread)
             count = self.sort_count
             for src, dst in ((x, state.particle_x), (u, state.particle_u), (kind, state.particle_kind),
                              (ids, state.particle_id)):
@@ -475,9 +474,9 @@ class Solver:
         if self.reorder:
             outputs = [self.x_star, self.u_star, kind, ids, x_corr, state_out.particle_x, x_corr, u_corr,
                        state_out.particle_u, u_corr]
-            self._launch_ranges(grid_kernels.permute_to_cells, self.sort_count, lambda w, first, stride, count: (
-                [self.sorted_index, self.x_pred, self.u_pred, x_in, kind_in, ids_in, first, count,
-                 self.slots_per_thread], outputs))
+            self._launch_ranges(grid_kernels.permute_to_cells, self.sort_count, lambda w, first, stride: (
+                [self.sorted_index, self.x_pred, self.u_pred, x_in, kind_in, ids_in, first], outputs),
+                chunk=self.slots_per_thread)
         else:
             self._call(lambda: (wp.copy(kind, kind_in), wp.copy(ids, ids_in)))
 
@@ -522,10 +521,9 @@ class Solver:
         kind = m.particle_kind if kind is None else kind
         ids = self.identity if ids is None else ids
         # split over the CPU's workers, each raising flags in its own status array
-        self._launch_ranges(grid_kernels.bin_particles, n, lambda w, first, stride, count: (
-            [x, x if x_rest is None else x_rest, m.constants, self.neighbor_grid, m.bin_count, ids, first, count,
-             self.slots_per_thread],
-            [kind, self.cell_key, self.sorted_index, self.worker_status[w]]))
+        self._launch_ranges(grid_kernels.bin_particles, n, lambda w, first, stride: (
+            [x, x if x_rest is None else x_rest, m.constants, self.neighbor_grid, m.bin_count, ids, first],
+            [kind, self.cell_key, self.sorted_index, self.worker_status[w]]), chunk=self.slots_per_thread)
         if self.search == "all-pairs":
             return
         if self.grid == "dense":
@@ -652,7 +650,7 @@ class Solver:
         data = inputs[-1]
         flags = getattr(data, "status", None)
 
-        def args(w, first, stride, count):
+        def args(w, first, stride):
             d = data
             if flags is not None and w > 0:
                 # A launch reads its struct arguments when it runs (a recorded one at every replay),
@@ -665,17 +663,23 @@ class Solver:
                             split_at=split_at)
 
     def _launch_ranges(self, kernel, dim: int, args, strided: bool = False, block_dim: int = 256,
-                       split_at: int | None = None) -> None:
+                       split_at: int | None = None, chunk: int | None = None) -> None:
         """Launch a kernel whose thread t handles item first + t * stride, split on the CPU into one
         range per worker: contiguous (stride 1), or with ``strided`` every workers-th item; with
         ``split_at``, a range of [0, split_at) and one of [split_at, dim) per worker, run one
-        after the other. ``args(worker, first, stride, count)`` gives (inputs, outputs) and is
-        called just before that worker's launch is packed. A chunked kernel (binning, the gather)
-        takes ``slots_per_thread`` slots a thread."""
+        after the other. ``args(worker, first, stride)`` gives (inputs, outputs) and is called just
+        before that worker's launch is packed. ``chunk``: the kernel's thread handles that many
+        items, and takes the range's count and the chunk after its inputs (binning, the gather)."""
+
+        def pack(w, first, stride, count):
+            inputs, outputs = args(w, first, stride)
+            if chunk is None:
+                return count, inputs, outputs
+            return -(-count // chunk), [*inputs, count, chunk], outputs
+
         workers = self.workers
         if workers == 1 or dim < 2 * workers:
-            inputs, outputs = args(0, 0, 1, dim)
-            self._launch(kernel, self._launch_dim(kernel, dim), inputs, outputs, block_dim=block_dim)
+            self._launch(kernel, *pack(0, 0, 1, dim), block_dim=block_dim)
             return
         ranges = [[] for _ in range(workers)]
         if strided:
@@ -690,18 +694,12 @@ class Solver:
         for w, parts in enumerate(ranges):
             cmds = []
             for first, stride, count in parts:
-                inputs, outputs = args(w, first, stride, count)
+                threads, inputs, outputs = pack(w, first, stride, count)
                 if count > 0:
-                    cmds.append(wp.launch(kernel, dim=self._launch_dim(kernel, count), device=self.model.device,
+                    cmds.append(wp.launch(kernel, dim=threads, device=self.model.device,
                                           inputs=inputs, outputs=list(outputs), record_cmd=True))
             launches.append(cmds)
         self._call(self._run_together(launches))
-
-    def _launch_dim(self, kernel, count: int) -> int:
-        """Threads for ``count`` slots of ``kernel``."""
-        if kernel in (grid_kernels.bin_particles, grid_kernels.permute_to_cells):
-            return -(-count // self.slots_per_thread)
-        return count
 
     def _run_together(self, launches):
         """A call that runs each worker's packed CPU launches, the workers at once: the first's on
