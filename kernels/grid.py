@@ -15,6 +15,7 @@ from .common import (
     Constants,
 )
 from .neighbors import NeighborGrid
+from .team import Team, team_done, team_next
 
 wp.set_module_options({"enable_backward": False})
 
@@ -27,9 +28,7 @@ def bin_particles(
     g: NeighborGrid,
     sentinel: int,
     ids: wp.array[wp.int32],
-    first: int,
-    count: int,
-    chunk: int,
+    team: Team,
     kind: wp.array[wp.int32],
     cell_key: wp.array[wp.int32],
     sorted_index: wp.array[wp.int32],
@@ -44,11 +43,31 @@ def bin_particles(
     along the row, by x-slab (``g.x_bins`` per cell): key = row * dims_x * x_bins + slab, so that
     a row is one run of keys.
     """
-    # thread t bins slots first + [t chunk, (t + 1) chunk) below first + count (see
-    # Solver.slots_per_thread: a chunk on the CPU, one slot on CUDA)
+    # slots first + [lo, hi) (team.stride is 1): a chunk on the CPU, one slot on CUDA
     t = wp.tid()
-    i = first + t * chunk
-    end = first + wp.min((t + 1) * chunk, count)
+    lo, hi = team_next(team, t, -1)
+    while lo < hi:
+        bin_slots(x, x_rest, c, g, sentinel, ids, team.first + lo, team.first + hi, kind, cell_key,
+                  sorted_index, status)
+        lo, hi = team_next(team, t, hi)
+    team_done(team, t)
+
+
+@wp.func
+def bin_slots(
+    x: wp.array[wp.vec3],
+    x_rest: wp.array[wp.vec3],
+    c: Constants,
+    g: NeighborGrid,
+    sentinel: int,
+    ids: wp.array[wp.int32],
+    i: int,
+    end: int,
+    kind: wp.array[wp.int32],
+    cell_key: wp.array[wp.int32],
+    sorted_index: wp.array[wp.int32],
+    status: wp.array[wp.int32],
+):
     while i < end:
         k = kind[i]
         xi = wp.vec3(0.0)
@@ -168,22 +187,27 @@ def order_within_bins(
     sorted_key[q] = key
 
 
+@wp.func_native("""
+int* p = a.data;
+for (int i = start; i < end; ++i) p[i] = value;
+""")
+def fill_int(a: wp.array[wp.int32], start: int, end: int, value: int): ...
+
+
 @wp.kernel
 def bin_bounds_serial(
     cell_key: wp.array[wp.int32],
     count: int,
     bins: int,
     bin_start: wp.array[wp.int32],
-    tail: wp.array[wp.int32],
 ):
-    """bin_start[b] = first sorted slot whose key is >= b, for every bin b up to the last
-    particle's, by one thread walking the sorted keys once: the CPU's bounds, after its
-    insertion sort.
+    """bin_start[b] = first sorted slot whose key is >= b, for every bin b, by one thread
+    walking the sorted keys once: the CPU's bounds, after its insertion sort.
 
-    Every later bin, the sentinel's included, starts at the first retired slot (``count`` if
-    none): tail = (the first bin not written, that slot), for the host to fill in one vectorised
-    fill (Solver.cpu_bin_bounds). This loop costs ~1 ns a bin, and most of the box's bins lie
-    above the fluid. CUDA's counting sort (:func:`count_bins`) gets the starts from a scan.
+    Every bin above the last particle's, the sentinel's included, starts at the first retired
+    slot (``count`` if none): most of the box's bins lie above the fluid, filled by a plain C loop
+    that the compiler vectorises (an indexed Warp loop costs ~0.7 ns a bin, 55 us in
+    dam_break_2d). CUDA's counting sort (:func:`count_bins`) gets the starts from a scan.
     """
     b = int(0)
     k = int(0)
@@ -195,8 +219,7 @@ def bin_bounds_serial(
             bin_start[b] = k
             b += 1
         k += 1
-    tail[0] = b
-    tail[1] = k
+    fill_int(bin_start, b, bins + 1, k)  # the bins above the last particle's, the sentinel's included
 
 
 @wp.kernel
@@ -236,6 +259,68 @@ def sort_nearly_sorted(
             k = count
 
 
+@wp.func
+def merge_runs(
+    src_key: wp.array[wp.int32],
+    src_index: wp.array[wp.int32],
+    dst_key: wp.array[wp.int32],
+    dst_index: wp.array[wp.int32],
+    count: int,
+    width: int,
+):
+    """One pass of a bottom-up merge sort: runs of ``width`` merged in pairs, the left run's
+    element first among equal keys (stable)."""
+    lo = int(0)
+    while lo < count:
+        mid = wp.min(lo + width, count)
+        hi = wp.min(lo + 2 * width, count)
+        i = lo
+        j = mid
+        o = lo
+        while o < hi:
+            if i < mid and (j >= hi or src_key[i] <= src_key[j]):
+                dst_key[o] = src_key[i]
+                dst_index[o] = src_index[i]
+                i += 1
+            else:
+                dst_key[o] = src_key[j]
+                dst_index[o] = src_index[j]
+                j += 1
+            o += 1
+        lo = hi
+
+
+@wp.kernel
+def merge_sort_over_budget(
+    cell_key: wp.array[wp.int32],
+    sorted_index: wp.array[wp.int32],
+    count: int,
+    over_budget: wp.array[wp.int32],
+    scratch_key: wp.array[wp.int32],
+    scratch_index: wp.array[wp.int32],
+):
+    """Where :func:`sort_nearly_sorted` ran over its budget (the first step's scene order, say):
+    a stable bottom-up merge sort of the (key, slot) pairs by one thread, through scratch of
+    ``count`` each. Otherwise nothing; on the device, so that the CPU's step needs no host
+    decision and replays as a captured graph."""
+    if over_budget[0] != 0:
+        width = int(1)
+        in_scratch = int(0)
+        while width < count:
+            if in_scratch != 0:
+                merge_runs(scratch_key, scratch_index, cell_key, sorted_index, count, width)
+            else:
+                merge_runs(cell_key, sorted_index, scratch_key, scratch_index, count, width)
+            in_scratch = 1 - in_scratch
+            width *= 2
+        if in_scratch != 0:
+            k = int(0)
+            while k < count:
+                cell_key[k] = scratch_key[k]
+                sorted_index[k] = scratch_index[k]
+                k += 1
+
+
 @wp.kernel
 def permute_to_cells(
     order: wp.array[wp.int32],
@@ -244,9 +329,7 @@ def permute_to_cells(
     x_rest: wp.array[wp.vec3],
     kind: wp.array[wp.int32],
     ids: wp.array[wp.int32],
-    first: int,
-    count: int,
-    chunk: int,
+    team: Team,
     x_sorted: wp.array[wp.vec3],
     u_sorted: wp.array[wp.vec3],
     kind_sorted: wp.array[wp.int32],
@@ -263,34 +346,37 @@ def permute_to_cells(
     A fluid particle takes its x and u; the particles that no pass moves (walls, dummies and
     retired fluid: those binning just retired keep their position before the step, ``x_rest``)
     are written into the step's other position and velocity buffers too, at rest, since their
-    slots change with every sort. Thread t fills slots first + [t chunk, (t + 1) chunk) below
-    first + count (``Solver.slots_per_thread``).
+    slots change with every sort. A thread fills slots first + [lo, hi) (team.stride is 1).
     """
     t = wp.tid()
-    k = first + t * chunk
-    end = first + wp.min((t + 1) * chunk, count)
-    while k < end:
-        src = order[k]
-        kk = kind[src]
-        kind_sorted[k] = kk
-        ids_sorted[k] = ids[src]
-        if kk == FLUID:
-            x_sorted[k] = x[src]
-            u_sorted[k] = u[src]
-        else:
-            xk = x_rest[src]
-            zero = wp.vec3(0.0)
-            x_sorted[k] = xk
-            u_sorted[k] = zero
-            x_fixed_a[k] = xk
-            x_fixed_b[k] = xk
-            x_fixed_c[k] = xk
-            u_fixed_a[k] = zero
-            u_fixed_b[k] = zero
-            u_fixed_c[k] = zero
-        # The passes read neighbours through the order array: in cell order it is the identity.
-        order[k] = k
-        k += 1
+    lo, hi = team_next(team, t, -1)
+    while lo < hi:
+        k = team.first + lo
+        end = team.first + hi
+        while k < end:
+            src = order[k]
+            kk = kind[src]
+            kind_sorted[k] = kk
+            ids_sorted[k] = ids[src]
+            if kk == FLUID:
+                x_sorted[k] = x[src]
+                u_sorted[k] = u[src]
+            else:
+                xk = x_rest[src]
+                zero = wp.vec3(0.0)
+                x_sorted[k] = xk
+                u_sorted[k] = zero
+                x_fixed_a[k] = xk
+                x_fixed_b[k] = xk
+                x_fixed_c[k] = xk
+                u_fixed_a[k] = zero
+                u_fixed_b[k] = zero
+                u_fixed_c[k] = zero
+            # The passes read neighbours through the order array: in cell order it is the identity.
+            order[k] = k
+            k += 1
+        lo, hi = team_next(team, t, hi)
+    team_done(team, t)
 
 
 @wp.kernel

@@ -37,11 +37,11 @@ particle in it, the neighbouring cubes; on the CPU device one kernel thread walk
 particles, so they share the same neighbour cubes while they are hot in cache).
 
 All kernels of one (grid, search) configuration are built into one Warp module, so a
-configuration costs one compilation however many passes it has. Every pass kernel numbers its
-threads ``first + tid * stride``, so that the CPU device, where one launch runs on one thread,
-can split a pass over several cores at once (each thread writes only its own particles'
-results): contiguous ranges of particles, or every W-th cube for the cell loop, whose cubes hold
-their particles unevenly (the top of the box is mostly empty).
+configuration costs one compilation however many passes it has. Every pass kernel takes its
+items (particles, or cubes for the cell loop) from a :class:`~mpswarp.kernels.team.Team`: one per
+thread on CUDA; on the CPU device, where one launch runs on one thread, chunks that the solver's
+threads claim from a shared counter while they run the pass at once (each writes only its own
+items' results), so that cubes and particles of uneven cost even out between the threads.
 """
 
 import warp as wp
@@ -56,6 +56,7 @@ from .common import (
     Constants,
     in_mask,
 )
+from .team import Team, team_done, team_next
 
 GRIDS = ("dense", "hash", "all-pairs")
 SEARCHES = ("particle-loop", "cell-loop")
@@ -466,9 +467,10 @@ def _make_combine(spec, grid, module):
     @wp.kernel(module=module, name=f"{spec.name}_{grid}_combine".replace("-", "_"))
     def kernel(
         g: NeighborGrid, x: wp.array[wp.vec3], kind: wp.array[wp.int32], c: Constants,
-        d: data_type, first: int, stride: int,
+        d: data_type, team: Team,
     ):
-        i = first + wp.tid() * stride
+        tid = wp.tid()
+        i = team.first + tid * team.stride
         if in_mask(kind[i], targets):
             lanes = g.particle_lanes
             acc = load(g, i * lanes)
@@ -491,12 +493,14 @@ def _make_kernel(spec, grid, search, module):
         @wp.kernel(module=module, name=name)
         def kernel(
             g: NeighborGrid, x: wp.array[wp.vec3], kind: wp.array[wp.int32], c: Constants,
-            d: data_type, first: int, stride: int,
+            d: data_type, team: Team,
         ):
-            # particle_lanes threads per particle (consecutive threads), each reading its share
-            # of the stencil's rows into a partial sum that the combine kernel then finishes: on a
-            # GPU, small scenes get enough threads to hide memory latency. One lane: finish here.
-            t = first + wp.tid() * stride
+            # particle_lanes items per particle (consecutive threads on CUDA), each reading its
+            # share of the stencil's rows into a partial sum that the combine kernel then
+            # finishes: on a GPU, small scenes get enough threads to hide memory latency. One
+            # lane: finish here.
+            tid = wp.tid()
+            t = team.first + tid * team.stride
             lanes = g.particle_lanes
             i = t
             if lanes > 1:
@@ -507,6 +511,8 @@ def _make_kernel(spec, grid, search, module):
                     finish(c, d, i, x[i], acc)
                 else:
                     _store_partial(g, t, acc)
+
+        return kernel
 
     elif search == "cell-loop":
         if grid != "dense":
@@ -532,13 +538,14 @@ def _make_kernel(spec, grid, search, module):
         @wp.kernel(module=module, name=name)
         def kernel(
             g: NeighborGrid, x: wp.array[wp.vec3], kind: wp.array[wp.int32], c: Constants,
-            d: data_type, first: int, stride: int,
+            d: data_type, team: Team,
         ):
-            # A group of cell_lanes threads per cube (one thread on the CPU): the lanes take the
+            # A group of cell_lanes threads per cube (one item on the CPU): the lanes take the
             # cube's particles in turn, and all of them read the same neighbour cubes, which on a
             # GPU the group's warp then shares through L1 instead of fetching them per particle.
             # The split layout's cubes hold fluid and static particles in two spans.
-            t = first + wp.tid() * stride
+            tid = wp.tid()
+            t = team.first + tid * team.stride
             cell = t // g.cell_lanes
             if g.static_pass == 0:
                 walk_cube(g, x, kind, c, d, cell, t, 0)
@@ -546,9 +553,9 @@ def _make_kernel(spec, grid, search, module):
                 if g.split != 0:
                     walk_cube(g, x, kind, c, d, cell, t, 1)
 
-    else:
-        raise ValueError(f"unknown search {search!r}; expected one of {SEARCHES}")
-    return kernel
+        return kernel
+
+    raise ValueError(f"unknown search {search!r}; expected one of {SEARCHES}")
 
 
 def _make_list_kernel(spec, module):
@@ -583,25 +590,33 @@ def _make_list_kernel(spec, module):
     @wp.kernel(module=module, name=f"{spec.name}_list")
     def kernel(
         g: NeighborGrid, x: wp.array[wp.vec3], kind: wp.array[wp.int32], c: Constants,
-        d: data_type, first: int, stride: int,
+        d: data_type, team: Team,
     ):
-        i = first + wp.tid() * stride
-        if in_mask(kind[i], targets):
-            count = g.list_count[i]
-            if wp.static(may_be_stale):
-                if g.list_stale[0] != 0:
-                    count = g.list_capacity + 1  # the grid, for every particle alike
-            if count > g.list_capacity:
-                finish(c, d, i, x[i], process(g, x, kind, c, d, i, 0, 1))
-            else:
-                xi = x[i]
-                acc = init(c, d, i)
-                at = i * g.list_stride_i
-                end = at + count * g.list_stride_k
-                while at < end:
-                    acc = visit(c, d, x, kind, i, xi, g.list_index[at], acc)
-                    at += g.list_stride_k
-                finish(c, d, i, xi, acc)
+        tid = wp.tid()
+        lo, hi = team_next(team, tid, -1)
+        while lo < hi:
+            item = lo
+            while item < hi:
+                i = team.first + item * team.stride
+                if in_mask(kind[i], targets):
+                    count = g.list_count[i]
+                    if wp.static(may_be_stale):
+                        if g.list_stale[0] != 0:
+                            count = g.list_capacity + 1  # the grid, for every particle alike
+                    if count > g.list_capacity:
+                        finish(c, d, i, x[i], process(g, x, kind, c, d, i, 0, 1))
+                    else:
+                        xi = x[i]
+                        acc = init(c, d, i)
+                        at = i * g.list_stride_i
+                        end = at + count * g.list_stride_k
+                        while at < end:
+                            acc = visit(c, d, x, kind, i, xi, g.list_index[at], acc)
+                            at += g.list_stride_k
+                        finish(c, d, i, xi, acc)
+                item += 1
+            lo, hi = team_next(team, tid, hi)
+        team_done(team, tid)
 
     return kernel
 
@@ -654,44 +669,52 @@ def _make_record_kernel(spec, module):
     @wp.kernel(module=module, name=f"{spec.name}_record")
     def kernel(
         g: NeighborGrid, x: wp.array[wp.vec3], kind: wp.array[wp.int32], c: Constants,
-        d: data_type, first: int, stride: int,
+        d: data_type, team: Team,
     ):
-        i = first + wp.tid() * stride
-        ki = kind[i]
-        if in_mask(ki, targets):
-            xi = x[i]
-            acc = init(c, d, i)
-            listed = ki == FLUID
-            q = (xi - g.origin) * g.inv_cell
-            # at the build positions: the lists' reach (padded against the clip's rounding) for
-            # both spans, and for walls too, which then read the same rows as the fluid in their
-            # warp (a wall sums only the j within re of it)
-            rc = (c.list_reach + BUILD_REACH_PAD * c.l0) * g.inv_cell
-            rows = stencil_rows(g, q, rc)
-            parts = 1 + g.split
-            if not listed:
-                if g.wall_skip != 0 and not fluid_near(g, xi):
-                    rows = wp.vec4i(0, -1, 0, -1)  # no row: n = init
-                elif g.split != 0:  # as process: the static part summed once, then the fluid
-                    acc = acc + g.static_n[i]
-                    parts = 1
-            elif parts > 1:
-                if not statics_near(g, q):
-                    parts = 1
-            base = i * g.list_stride_i
-            count = int(0)
-            fluid_span = g.split != 0  # the split layout's first span holds the fluid only
-            for kz in range(rows[2], rows[3] + 1):
-                for ky in range(rows[0], rows[1] + 1):
-                    bins = row_bins(g, q, rc, ky, kz)
-                    acc, count = record_span(g, c, d, x, kind, i, xi, listed, fluid_span, base,
-                                             part_span(g, 0, bins), acc, count)
-                    if parts > 1:
-                        acc, count = record_span(g, c, d, x, kind, i, xi, listed, False, base,
-                                                 part_span(g, 1, bins), acc, count)
-            if listed:
-                g.list_count[i] = count
-            finish(c, d, i, xi, acc)
+        tid = wp.tid()
+        lo, hi = team_next(team, tid, -1)
+        while lo < hi:
+            item = lo
+            while item < hi:
+                i = team.first + item * team.stride
+                ki = kind[i]
+                if in_mask(ki, targets):
+                    xi = x[i]
+                    acc = init(c, d, i)
+                    listed = ki == FLUID
+                    q = (xi - g.origin) * g.inv_cell
+                    # at the build positions: the lists' reach (padded against the clip's rounding) for
+                    # both spans, and for walls too, which then read the same rows as the fluid in their
+                    # warp (a wall sums only the j within re of it)
+                    rc = (c.list_reach + BUILD_REACH_PAD * c.l0) * g.inv_cell
+                    rows = stencil_rows(g, q, rc)
+                    parts = 1 + g.split
+                    if not listed:
+                        if g.wall_skip != 0 and not fluid_near(g, xi):
+                            rows = wp.vec4i(0, -1, 0, -1)  # no row: n = init
+                        elif g.split != 0:  # as process: the static part summed once, then the fluid
+                            acc = acc + g.static_n[i]
+                            parts = 1
+                    elif parts > 1:
+                        if not statics_near(g, q):
+                            parts = 1
+                    base = i * g.list_stride_i
+                    count = int(0)
+                    fluid_span = g.split != 0  # the split layout's first span holds the fluid only
+                    for kz in range(rows[2], rows[3] + 1):
+                        for ky in range(rows[0], rows[1] + 1):
+                            bins = row_bins(g, q, rc, ky, kz)
+                            acc, count = record_span(g, c, d, x, kind, i, xi, listed, fluid_span, base,
+                                                     part_span(g, 0, bins), acc, count)
+                            if parts > 1:
+                                acc, count = record_span(g, c, d, x, kind, i, xi, listed, False, base,
+                                                         part_span(g, 1, bins), acc, count)
+                    if listed:
+                        g.list_count[i] = count
+                    finish(c, d, i, xi, acc)
+                item += 1
+            lo, hi = team_next(team, tid, hi)
+        team_done(team, tid)
 
     return kernel
 

@@ -13,6 +13,7 @@ from .errors import SceneError
 from .kernels import grid as grid_kernels
 from .kernels.common import COINCIDENT_FRACTION, GRADIENT_PMIN, GRADIENT_SYMMETRIC, LIST_SKIN, STATUS_SIZE, Constants
 from .kernels.neighbors import NeighborGrid
+from .kernels.team import solo_team
 from .particles import FLUID, Particles, count_particles, generate_particles, lattice_constants
 from .scene import VELOCITY_COURANT_LIMIT, Scene
 
@@ -222,7 +223,8 @@ class Model:
         xd = wp.array(x, dtype=wp.vec3, device=dev)
         wp.launch(grid_kernels.bin_particles, dim=n, device=dev,
                   inputs=[xd, xd, self.constants, self.grid_struct(),
-                          self.bin_count, wp.array(np.arange(n, dtype=np.int32), dtype=wp.int32, device=dev), 0, n, 1],
+                          self.bin_count, wp.array(np.arange(n, dtype=np.int32), dtype=wp.int32, device=dev),
+                          solo_team(n)],
                   outputs=[wp.array(kinds, dtype=wp.int32, device=dev), keys,
                            wp.zeros(n, dtype=wp.int32, device=dev), wp.zeros(STATUS_SIZE, dtype=wp.int32, device=dev)])
         static = keys.numpy()[nf:]

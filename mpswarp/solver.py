@@ -21,6 +21,8 @@ from .kernels.common import (
     STATUS_STEP,
 )
 from .kernels.neighbors import PASSES, neighbor_kernels
+from .kernels import team as team_kernels
+from .kernels.team import SYNC_STRIDE, SYNC_TIMED_OUT, Team, solo_team, sync_header
 from .kernels.passes import (
     CollisionData,
     CountData,
@@ -49,11 +51,12 @@ _FLAG_SLOTS = (STATUS_MARGIN_COUNT, STATUS_ESCAPED_COUNT, STATUS_NAN_COUNT)  # c
 
 
 class _HandOff:
-    """Threads that each run one job per hand-off, for the CPU workers' share of a pass.
+    """Threads that each run one job per hand-off: the CPU threads' share of a step.
 
     A pair of locks per thread: a hand-off and its completion cost ~18 us on the 2-core
-    development machine, against ~58 us through a ThreadPoolExecutor's futures, and a step hands
-    off each of its passes. The threads end when this object is collected.
+    development machine, against ~58 us through a ThreadPoolExecutor's futures; a step hands off
+    once (its passes meet at spinning barriers, kernels/team.py). The threads end when this
+    object is collected.
     """
 
     def __init__(self, count: int):
@@ -103,13 +106,169 @@ class _HandOff:
             raise error
 
 
-# Slots per thread of the binning and gather kernels on the CPU device. Warp's CPU launch calls a
-# kernel once per thread and, for each array argument, sets up its view on every call: ~9 ns a
-# call for the gather's 17 arrays, against ~8 ns of work per slot. A thread looping over a chunk
-# of slots pays it once per chunk (the gather: 58 against 119 us for 6,962 slots, one worker).
-# The neighbour passes take few array arguments (the grid's arrays sit in a struct) and gain
-# nothing from it (measured: within 2 %).
+# Items per task (kernel thread) on the CPU device, which is also the chunk its threads claim.
+# Warp's CPU launch calls a kernel once per task and, for each array argument, sets up its view
+# on every call: ~9 ns a call for the gather's 17 arrays, against ~8 ns of work per slot. A task
+# looping over a chunk pays it once per chunk (the gather: 58 against 119 us for 6,962 slots,
+# one thread). The passes over the lists (a particle: ~0.1-0.3 us in 2D) take smaller chunks,
+# which even out the threads' shares more finely.
 CPU_SLOTS_PER_THREAD = 64
+CPU_PARTICLES_PER_CHUNK = 16
+# Stages a recorded CPU step may have (a claim counter each, in Solver._sync).
+_MAX_STAGES = 64
+# What a failed thread sets the stage counters to, so that no other thread waits for it.
+_RELEASED = np.iinfo(np.int32).max
+
+
+class _Program:
+    """A CPU step, or a pass outside one, as one list of calls per thread of the solver.
+
+    A parallel stage is one launch per thread over the same items, which the threads claim in
+    chunks (kernels/team.py); a serial stage is host calls on the main thread, which first waits
+    for the others to finish the stage before it. Stages are numbered from 1; each thread's
+    counter in ``sync`` is the last stage it finished (the main thread's: every stage, the
+    others': the parallel ones). Running it hands the other threads their lists once, and they
+    meet at spinning barriers in the launches themselves. A step's program is captured
+    (:meth:`capture`): each thread's list becomes one graph replay.
+    """
+
+    def __init__(self, solver: "Solver"):
+        self.solver = solver
+        self.members = solver.workers
+        self.calls = [[] for _ in range(self.members)]
+        self.stage = 0  # the last stage recorded
+        self.parallel = 0  # the last parallel stage recorded
+        self.serial = False  # whether stage `stage` is serial
+        self.waiting = False  # whether the main thread has waited for the others since `parallel`
+        self.signalled = True  # whether the main thread's counter has reached `stage`
+
+    def _team(self, member: int, count: int, chunk: int) -> Team:
+        team = solo_team(count, chunk=chunk)
+        if self.members == 1:
+            return team
+        team.member, team.members, team.sync = member, self.members, self.solver._sync
+        team.need_main = self.stage - 1
+        team.need_others = self.parallel_before
+        team.done = self.stage
+        team.claim = sync_header(self.members) + (self.stage - 1) * self.members * SYNC_STRIDE
+        team.tasks = 1  # which claims chunks until none is left
+        return team
+
+    def launch(self, kernel, count: int, args, chunk: int, block_dim: int, ranges=None) -> None:
+        """A parallel stage: ``args(thread)`` gives the launch's (inputs, outputs); its Team is
+        appended to the inputs. ``ranges``: a kernel of one item per task, which thread w runs
+        over its ranges[w], a list of (first, stride, count); otherwise the threads claim
+        ``count`` items in chunks of ``chunk``."""
+        dev = self.solver.model.device
+        self._close_serial()
+        self.parallel_before = self.parallel
+        self.stage += 1
+        if self.stage > _MAX_STAGES:
+            raise RuntimeError(f"a CPU step of more than {_MAX_STAGES} stages")
+        self.parallel = self.stage
+        for w in range(self.members):
+            inputs, outputs = args(w)
+            if ranges is None:
+                teams = [self._team(w, count, chunk)]
+            else:  # launches on their own, between barriers
+                teams = [solo_team(n, first=first, stride=stride) for first, stride, n in ranges[w] if n > 0]
+                if self.members > 1:
+                    self._barrier(member=w, need_main=self.stage - 1, need_others=self.parallel_before)
+            for team in teams:
+                self.calls[w].append(wp.launch(kernel, dim=team.tasks, device=dev, inputs=[*inputs, team],
+                                               outputs=list(outputs), block_dim=block_dim, record_cmd=True).launch)
+            if ranges is not None and self.members > 1:
+                self._barrier(member=w, done=self.stage)
+        self.serial = False
+        self.waiting = False
+        self.signalled = True
+
+    def host(self, fn, beside: bool = False) -> None:
+        """A main-thread call after every thread's work so far (a serial stage). ``beside``: it
+        reads only what the main thread wrote since, and may run while the others start the
+        next parallel stage, which waits for it."""
+        if self.members > 1:
+            if not self.serial and not beside:
+                self.stage += 1
+                self.serial, self.signalled = True, False
+            if not self.waiting and self.parallel > 0 and not beside:
+                self._barrier(need_others=self.parallel)
+                self.waiting = True
+            if beside:  # the serial stage ends before it: a later host call opens another
+                self._close_serial()
+                self.serial = False
+        self.calls[0].append(fn)
+
+    def _close_serial(self) -> None:
+        if self.members > 1 and not self.signalled:
+            self._barrier(done=self.stage)
+            self.signalled = True
+
+    def _barrier(self, need_others: int = 0, done: int = 0, member: int = 0, need_main: int = 0) -> None:
+        team = solo_team(1)
+        team.member, team.members, team.sync = member, self.members, self.solver._sync
+        team.need_main, team.need_others, team.done = need_main, need_others, done
+        self.calls[member].append(wp.launch(team_kernels.team_barrier, dim=1, device=self.solver.model.device,
+                                            inputs=[team], record_cmd=True).launch)
+
+    def finish(self) -> "_Program":
+        """End the program: the main thread waits for the others at its end."""
+        if self.members > 1 and not self.waiting and self.parallel > 0:
+            self._barrier(need_others=self.parallel)
+            self.waiting = True
+        return self
+
+    def capture(self) -> "_Program":
+        """Replace each thread's list by one call that replays it as a CPU graph (Warp's capture:
+        the launches run from a byte stream in C++, with no Python between them). For a step's
+        program, which runs many times: every call in it must be a launch or an array fill."""
+        dev = self.solver.model.device
+        for calls in self.calls:
+            wp.capture_begin(device=dev)
+            try:
+                for call in calls:
+                    call()
+            finally:
+                graph = wp.capture_end(device=dev)
+            calls[:] = [lambda graph=graph: wp.capture_launch(graph)]
+        return self
+
+    def run(self) -> None:
+        solver = self.solver
+        if self.members == 1:
+            for call in self.calls[0]:
+                call()
+            return
+        solver._join()
+        sync = solver._sync_host
+        sync[:] = 0
+        release = solver._release
+        jobs = []
+        for calls in self.calls[1:]:
+            def job(calls=calls):
+                try:
+                    for call in calls:
+                        call()
+                except BaseException:
+                    release()
+                    raise
+            jobs.append(job)
+        solver._pool.start(jobs)
+        solver._pending = len(jobs)
+        try:
+            for call in self.calls[0]:
+                call()
+        except BaseException:
+            release()
+            solver._join()
+            raise
+        # The main thread's last barrier saw every thread finish its launches, so the results are
+        # complete; the threads' own return is joined at the next run or read_status (no wait for
+        # them to wake this one), unless one failed (it released the barriers).
+        if (sync[:self.members] == _RELEASED).any() or sync[self.members + SYNC_TIMED_OUT]:
+            solver._join()
+            raise RuntimeError("a CPU thread of the solver waited minutes at a barrier for another "
+                               "that never came")
 
 
 def _struct_copy(value):
@@ -135,10 +294,11 @@ class Solver:
         model: The scene's model.
         grid: ``"dense"`` or ``"hash"``; defaults to the scene's.
         search: ``"particle-loop"``, ``"cell-loop"`` or ``"all-pairs"``; defaults to the scene's.
-        workers: CPU device only: threads that share each neighbour pass (default: the cores
-            this process may use). Warp runs a CPU launch on one thread and releases Python's
-            lock while it runs, so the pass is launched as that many contiguous ranges at once;
-            results do not depend on the number (every particle's sums run in the same order).
+        workers: CPU device only: threads that share each pass (default: the cores this process
+            may use; more than the cores would spin against each other). Warp runs a CPU launch
+            on one thread and releases Python's lock while it runs, so each pass is launched on
+            every thread at once, and the threads claim its particles in chunks; results do not
+            depend on the number (every particle's sums run in the same order).
         neighbor_list: Record neighbour lists in the density pass (default True; see
             :meth:`set_neighbor_list`).
         split_layout: Dense grid: keep the walls and dummies in fixed slots after the fluid and
@@ -190,7 +350,6 @@ class Solver:
         self._retired = wp.zeros(n if dense else 1, dtype=wp.int32, device=dev)
         self.status = wp.array(_STATUS_INIT, dtype=wp.int32, device=dev)
         self._over_budget = wp.zeros(1, dtype=wp.int32, device=dev)
-        self._bounds_tail = wp.zeros(2, dtype=wp.int32, device=dev)  # cpu_bin_bounds
         self.reorder = self.grid == "dense" and self.search != "all-pairs"
         # The split layout: walls and dummies keep their slots (the model's cell order) in every
         # buffer, and each step bins, sorts and gathers the fluid only (slots [0, fluid_count)).
@@ -198,14 +357,18 @@ class Solver:
             split_layout = not dev.is_cuda or n >= CUDA_SPLIT_MIN_PARTICLES
         self.split = self.reorder and bool(split_layout)
         self.sort_count = model.fluid_count if self.split else n  # the slots the step sorts
-        # The CPU's sort (sort_keys), packed once.
-        self._insertion_sort = None if dev.is_cuda else self._pack_insertion_sort(self.sort_count)
         self._programs = {}  # CPU: recorded steps by (state_in, state_out, dt)
         self._recording = None
         self.workers = 1 if dev.is_cuda else max(1, int(workers or cpu_workers()))
         # slots per thread of the chunked grid kernels (binning, the gather into cell order)
         self.slots_per_thread = 1 if dev.is_cuda else CPU_SLOTS_PER_THREAD
         self._pool = _HandOff(self.workers - 1) if self.workers > 1 else None
+        # The CPU threads' stage counters, timed-out flag and claim counters (_Program), which the
+        # host zeroes before each run through a view of the same memory.
+        self._sync = wp.zeros(sync_header(self.workers) + _MAX_STAGES * self.workers * SYNC_STRIDE,
+                              dtype=wp.int32, device=dev)
+        self._sync_host = None if dev.is_cuda else self._sync.numpy()
+        self._pending = 0  # CPU threads whose last job may not have returned yet (_join)
         # Warp's CPU atomics are plain read-modify-writes: each worker raises its flags in its own
         # status array (kept at the same step count), and read_status merges them.
         self.worker_status = [self.status] + [wp.array(_STATUS_INIT, dtype=wp.int32, device=dev)
@@ -269,8 +432,9 @@ class Solver:
             else:
                 dim, first = n - nf, nf
             if dim > 0:
-                wp.launch(self.kernels["density"], dim=dim, device=dev,
-                          inputs=[g, self.x_star, m.particle_kind, m.constants, data, first, 1])
+                team = solo_team(dim, first=first)
+                wp.launch(self.kernels["density"], dim=team.tasks, device=dev,
+                          inputs=[g, self.x_star, m.particle_kind, m.constants, data, team])
 
     @contextlib.contextmanager
     def _kept_grid_fields(self, *names: str):
@@ -358,10 +522,11 @@ class Solver:
     def step(self, state_in: State, state_out: State, dt: float) -> None:
         """Advance state_in by dt into state_out (METHOD.md, "One time step").
 
-        On the CPU device the first step for a given (state_in, state_out, dt) also records its
-        launches, packed, and later steps replay them: the CPU's counterpart of the CUDA graph,
-        which saves Warp's per-launch argument packing (~25 us a launch). Anything that changes
-        the recipe (:meth:`set_particle_lanes`, :meth:`invalidate`) drops the recordings.
+        On the CPU device the first step for a given (state_in, state_out, dt) records its
+        launches, one list per thread, and captures each list as a Warp CPU graph, which that
+        step and the later ones replay: no Python between the passes (Warp's per-launch argument
+        packing costs ~25 us a launch). Anything that changes the recipe
+        (:meth:`set_particle_lanes`, :meth:`invalidate`) drops the recordings.
 
         A step builds its grid (and lists) at r*, and the next step's viscosity pass reads them at
         its start positions. A step from a state that no step of this solver produced last (the
@@ -390,19 +555,28 @@ class Solver:
             return
         key = (id(state_in), id(state_out), dt)
         entry = self._programs.get(key)
-        if entry is not None:
-            for call in entry[2]:
-                call()
-            return
-        self._recording = []
-        try:
-            self._step(state_in, state_out, dt)
+        if entry is None:
+            self._recording = _Program(self)
+            try:
+                self._step(state_in, state_out, dt)
+                program = self._recording.finish().capture()
+            finally:
+                self._recording = None
             if len(self._programs) >= 2:  # a simulation alternates between two states
                 self._programs.clear()
             # The entry holds the states themselves, so their ids cannot be reused while it lives.
-            self._programs[key] = (state_in, state_out, self._recording)
-        finally:
-            self._recording = None
+            entry = self._programs[key] = (state_in, state_out, program)
+        entry[2].run()
+
+    def _join(self) -> None:
+        """Wait for the CPU threads' last jobs to return; re-raise the first one's error."""
+        pending, self._pending = self._pending, 0
+        if pending:
+            self._pool.wait(pending)
+
+    def _release(self) -> None:
+        """Let every CPU thread pass every barrier of the running program (one has failed)."""
+        self._sync_host[:self.workers] = _RELEASED
 
     def _prime(self, state: State) -> None:
         """Build the grid at the state's own positions for the next step's viscosity pass, which
@@ -414,29 +588,33 @@ class Solver:
         if self.reorder:  # into the grid's cell order, through scratch the step overwrites anyway:
             # its r* buffers, the sort keys (already turned into bin starts) and the neighbour counts
             x, u, kind, ids = self.x_star, self.u_star, self.cell_key, self.neighbor_count
-            self._launch_ranges(grid_kernels.permute_to_cells, self.sort_count, lambda w, first, stride: (
+            self._launch_ranges(grid_kernels.permute_to_cells, self.sort_count, lambda w: (
                 [self.sorted_index, state.particle_x, state.particle_u, state.particle_x, state.particle_kind,
-                 state.particle_id, first], [x, u, kind, ids, x, x, x, u, u, u]), chunk=self.slots_per_thread)
+                 state.particle_id], [x, u, kind, ids, x, x, x, u, u, u]), chunk=self.slots_per_thread)
             count = self.sort_count
             for src, dst in ((x, state.particle_x), (u, state.particle_u), (kind, state.particle_kind),
                              (ids, state.particle_id)):
                 wp.copy(dst, src, count=count)
         self.neighbor_grid.list_stale.fill_(1)
+        self.neighbor_grid.cell_fluid.zero_()  # the step's binning marks its own
 
     def invalidate(self) -> None:
         """Forget the recorded CPU steps (after changing the solver's settings)."""
         self._programs = {}
 
-    def _call(self, fn) -> None:
-        """Run fn now and, while a step is being recorded, again at every replay."""
-        fn()
+    def _call(self, fn, beside: bool = False) -> None:
+        """Run fn on this thread now or, while a CPU step is being recorded, at each of its runs,
+        after every thread's work so far (``beside``: see _Program.host)."""
         if self._recording is not None:
-            self._recording.append(fn)
+            self._recording.host(fn, beside)
+        else:
+            fn()
 
-    def _launch(self, kernel, dim: int, inputs: list, outputs: list = (), block_dim: int = 256) -> None:
+    def _launch(self, kernel, dim: int, inputs: list, outputs: list = ()) -> None:
+        """A launch on this thread alone (CPU: after every thread's work so far)."""
         m = self.model
         if m.device.is_cuda:
-            wp.launch(kernel, dim=dim, device=m.device, inputs=inputs, outputs=list(outputs), block_dim=block_dim)
+            wp.launch(kernel, dim=dim, device=m.device, inputs=inputs, outputs=list(outputs))
         else:
             cmd = wp.launch(kernel, dim=dim, device=m.device, inputs=inputs, outputs=list(outputs),
                             record_cmd=True)
@@ -460,22 +638,22 @@ class Solver:
         if self.viscous:
             self.gather("viscosity" + listed, x_in, predict, kind_in, self.reorder)
         else:
-            self._launch(integrate.predict, self.sort_count,  # eq. 6, nu = 0 (fluid first)
-                         inputs=[x_in, kind_in, m.constants, predict])
-        if self.neighbor_list:  # read: the gradient and collision passes raise it afresh
-            self._call(g.list_stale.zero_)
+            self._launch_ranges(integrate.predict, self.sort_count, lambda w: (  # eq. 6, nu = 0 (fluid first)
+                [x_in, kind_in, m.constants, predict], ()), chunk=self.slots_per_thread)
+        # Read by now: the gradient and collision passes raise it afresh (cleared after binning,
+        # beside the sort, with every thread's viscosity pass done).
+        serial = (g.list_stale.zero_,) if self.neighbor_list else ()
 
         # Cubes of side re + 0.2 l0, built once per step at r*; with the dense grid the particles
-        # are also gathered into cell order, so that neighbours are contiguous in memory.
-        if g.wall_skip:  # cleared, then marked while binning
-            self._call(g.cell_fluid.zero_)
-        self._build_grid(self.x_pred, kind_in, ids_in, self.sort_count, x_rest=x_in)
+        # are also gathered into cell order, so that neighbours are contiguous in memory. Binning
+        # marks the cells that hold fluid (wall_skip) in cell_fluid, which the last step cleared.
+        self._build_grid(self.x_pred, kind_in, ids_in, self.sort_count, x_rest=x_in, serial=serial)
         kind, ids = state_out.particle_kind, state_out.particle_id
         if self.reorder:
             outputs = [self.x_star, self.u_star, kind, ids, x_corr, state_out.particle_x, x_corr, u_corr,
                        state_out.particle_u, u_corr]
-            self._launch_ranges(grid_kernels.permute_to_cells, self.sort_count, lambda w, first, stride: (
-                [self.sorted_index, self.x_pred, self.u_pred, x_in, kind_in, ids_in, first], outputs),
+            self._launch_ranges(grid_kernels.permute_to_cells, self.sort_count, lambda w: (
+                [self.sorted_index, self.x_pred, self.u_pred, x_in, kind_in, ids_in], outputs),
                 chunk=self.slots_per_thread)
         else:
             self._call(lambda: (wp.copy(kind, kind_in), wp.copy(ids, ids_in)))
@@ -499,6 +677,8 @@ class Solver:
             col.status, col.stale, col.dt = self.status, g.list_stale, dt
             self.gather("collision" + (":list" if self.collision_reads_list else ""), x_corr, col, kind,
                         self.reorder)  # METHOD.md step 6
+        if g.wall_skip:  # for the next step's binning, now that density has read it
+            self._call(g.cell_fluid.zero_)
         for status in self.worker_status:
             self._launch(grid_kernels.advance_step_counter, 1, inputs=[status])
 
@@ -514,50 +694,52 @@ class Solver:
         self._build_grid(x, kind, ids, count)
 
     def _build_grid(self, x: wp.array, kind: wp.array | None = None, ids: wp.array | None = None,
-                    count: int | None = None, x_rest: wp.array | None = None) -> None:
-        """build_grid; ``x_rest``: where the particles other than the fluid are (default x)."""
+                    count: int | None = None, x_rest: wp.array | None = None, serial=()) -> None:
+        """build_grid; ``x_rest``: where the particles other than the fluid are (default x);
+        ``serial``: calls to make once every thread has binned (on the CPU, beside the sort)."""
         m = self.model
         n = m.particle_count if count is None else count
         kind = m.particle_kind if kind is None else kind
         ids = self.identity if ids is None else ids
         # split over the CPU's workers, each raising flags in its own status array
-        self._launch_ranges(grid_kernels.bin_particles, n, lambda w, first, stride: (
-            [x, x if x_rest is None else x_rest, m.constants, self.neighbor_grid, m.bin_count, ids, first],
+        self._launch_ranges(grid_kernels.bin_particles, n, lambda w: (
+            [x, x if x_rest is None else x_rest, m.constants, self.neighbor_grid, m.bin_count, ids],
             [kind, self.cell_key, self.sorted_index, self.worker_status[w]]), chunk=self.slots_per_thread)
+        for fn in serial:
+            self._call(fn)
         if self.search == "all-pairs":
             return
         if self.grid == "dense":
             if m.device.is_cuda:  # the counting sort gives the bins' starts too
                 self.sort_keys(n)
-            else:  # the insertion sort, then one walk over the sorted keys
-                self._call(lambda: self.sort_keys(n))
-                self._call(self._pack_cpu_bin_bounds(n))
+            else:  # the insertion sort, then one walk over the sorted keys, while the other
+                # threads start on the gather into cell order, which reads only the order
+                for launch in self._pack_cpu_sort(n):
+                    self._call(launch.launch)
+                self._call(self._pack_cpu_bin_bounds(n).launch, beside=True)
         else:
             self._call(lambda: self.hash_grid.build(x, m.cell_size))
 
     def _pack_cpu_bin_bounds(self, count: int):
-        """The CPU's bin starts of the leading ``count`` sorted slots, as a call: the walk over the
-        keys up to the last particle's bin, packed once, then a numpy fill of the bins after it
-        (the arrays are host memory: numpy views them in place)."""
+        """The CPU's bin starts of the leading ``count`` sorted slots: one walk over the keys."""
         m = self.model
-        walk = wp.launch(grid_kernels.bin_bounds_serial, 1, device=m.device, record_cmd=True,
-                         inputs=[self.cell_key, count, m.bin_count], outputs=[self.bin_start, self._bounds_tail])
-        starts, tail = self.bin_start.numpy()[:m.bin_count + 1], self._bounds_tail.numpy()
-
-        def run():
-            walk.launch()
-            starts[tail[0]:] = tail[1]
-
-        return run
+        return wp.launch(grid_kernels.bin_bounds_serial, 1, device=m.device, record_cmd=True,
+                         inputs=[self.cell_key, count, m.bin_count], outputs=[self.bin_start])
 
     def cpu_bin_bounds(self, count: int) -> None:
         """bin_start from the sorted keys of the leading ``count`` slots, on the CPU device."""
-        self._pack_cpu_bin_bounds(count)()
+        self._pack_cpu_bin_bounds(count).launch()
 
-    def _pack_insertion_sort(self, count: int):
-        return wp.launch(grid_kernels.sort_nearly_sorted, 1, device=self.model.device, record_cmd=True,
-                         inputs=[self.cell_key, self.sorted_index, count, min(INSERTION_BUDGET * count, 2**30),
-                                 self._over_budget])
+    def _pack_cpu_sort(self, count: int):
+        """The CPU's sort of the leading ``count`` slots, packed: the insertion sort, then the merge
+        sort that runs only where it ran over its budget."""
+        n, dev = self.model.particle_count, self.model.device
+        budget = min(INSERTION_BUDGET * count, 2**30)
+        return [wp.launch(grid_kernels.sort_nearly_sorted, 1, device=dev, record_cmd=True,
+                          inputs=[self.cell_key, self.sorted_index, count, budget, self._over_budget]),
+                wp.launch(grid_kernels.merge_sort_over_budget, 1, device=dev, record_cmd=True,
+                          inputs=[self.cell_key, self.sorted_index, count, self._over_budget,
+                                  self.cell_key[n:n + count], self.sorted_index[n:n + count]])]
 
     def sort_keys(self, count: int | None = None) -> None:
         """Sort the slots stably by their binned keys (dense grid): ``sorted_index`` holds the
@@ -565,22 +747,18 @@ class Solver:
 
         CUDA: a counting sort (:meth:`counting_sort`), which also fills the bins' starts. CPU: an
         insertion sort, since the keys come nearly sorted (the particles are in the last step's
-        cell order; 0.05 against 0.2 ms for dam_break_2d's 9,354 particles), and a radix sort
-        over only the bits a key can have only where that ran over its budget of moves (the first
-        step). All give the one stable order. ``count``: the leading slots to sort (default
-        ``sort_count``, the step's: the fluid in the split layout).
+        cell order; 0.05 against 0.2 ms for dam_break_2d's 9,354 particles), and a merge sort
+        only where that ran over its budget of moves (the first step), both on the device. All
+        give the one stable order. ``count``: the leading slots to sort (default ``sort_count``,
+        the step's: the fluid in the split layout).
         """
         m = self.model
         count = self.sort_count if count is None else int(count)
         if m.device.is_cuda:
             self.counting_sort(count)
             return
-        cmd = self._insertion_sort if count == self.sort_count else self._pack_insertion_sort(count)
-        cmd.launch()
-        if not self._over_budget.numpy()[0]:
-            return
-        end_bit = max(1, int(m.bin_count).bit_length())
-        wp.utils.radix_sort_pairs(self.cell_key, self.sorted_index, count, 0, end_bit)
+        for launch in self._pack_cpu_sort(count):
+            launch.launch()
 
     def counting_sort(self, count: int) -> None:
         """Stable counting sort of the leading ``count`` slots by ``cell_key``, and the bins'
@@ -630,96 +808,70 @@ class Solver:
             dim = m.cell_count * g.cell_lanes
         elif g.split and _TARGETS[name.split(":")[0]] == MASK_FLUID:
             dim = m.fluid_count
-        # Walls cost a fraction of a fluid particle (their static part is summed once): on the
-        # CPU each worker takes its share of the fluid and its share of the walls.
+        # The step's passes over the lists claim their particles in chunks; the others take one
+        # item per task (kernels/team.py), and on the CPU each thread takes its share of the fluid
+        # and its share of the walls (which cost a fraction of a fluid particle: their static
+        # part is summed once), or every W-th cube for the cell loop (cubes hold their particles
+        # unevenly: the top of the box is mostly empty).
+        claims = name.endswith(":list")
         split_at = m.fluid_count if g.split and self.search != "cell-loop" and dim > m.fluid_count else None
         lanes = g.particle_lanes
         if lanes > 1:  # never with the lists (set_particle_lanes)
-            self._run(self.kernels[name], dim * lanes, [g, x, kind, m.constants, data],
+            self._run(self.kernels[name], dim * lanes, [g, x, kind, m.constants, data], False,
                       split_at and split_at * lanes)
-            self._run(self.kernels[name + ":combine"], dim, [g, x, kind, m.constants, data], split_at)
+            self._run(self.kernels[name + ":combine"], dim, [g, x, kind, m.constants, data], False, split_at)
         else:
-            self._run(self.kernels[name], dim, [g, x, kind, m.constants, data], split_at)
+            self._run(self.kernels[name], dim, [g, x, kind, m.constants, data], claims, split_at)
 
-    def _run(self, kernel, dim: int, inputs: list, split_at: int | None = None) -> None:
-        """Launch a pass kernel (threads numbered first + t * stride), split over the worker
-        threads on the CPU: contiguous ranges of particles (of [0, split_at) and of
-        [split_at, dim) each, if given), or every workers-th cube for the cell loop (cubes hold
-        their particles unevenly). Each worker raises its flags in its own status array (see
-        read_status)."""
+    def _run(self, kernel, dim: int, inputs: list, claims: bool, split_at: int | None) -> None:
+        """Launch a pass kernel over items [0, dim) (particles, or cubes for the cell loop), shared
+        on the CPU by the solver's threads: claimed in chunks, or in fixed ranges (of
+        [0, split_at) and of [split_at, dim) each, if given; strided for the cell loop). Each
+        thread raises its flags in its own status array (see read_status)."""
         data = inputs[-1]
         flags = getattr(data, "status", None)
 
-        def args(w, first, stride):
+        def args(w):
             d = data
             if flags is not None and w > 0:
                 # A launch reads its struct arguments when it runs (a recorded one at every replay),
-                # so each worker gets a struct of its own rather than the one with its status swapped.
+                # so each thread gets a struct of its own rather than the one with its status swapped.
                 d = _struct_copy(data)
                 d.status = self.worker_status[w]
-            return [*inputs[:-1], d, first, stride], ()
+            return [*inputs[:-1], d], ()
 
-        self._launch_ranges(kernel, dim, args, strided=self.search == "cell-loop", block_dim=self.block_dim,
-                            split_at=split_at)
+        ranges = None
+        if not claims:
+            ranges = [[] for _ in range(self.workers)]
+            for w in range(self.workers):
+                if self.search == "cell-loop":
+                    ranges[w].append((w, self.workers, len(range(w, dim, self.workers))))
+                    continue
+                for lo, hi in ((0, split_at), (split_at, dim)) if split_at else ((0, dim),):
+                    a, b = lo + (hi - lo) * w // self.workers, lo + (hi - lo) * (w + 1) // self.workers
+                    ranges[w].append((a, 1, b - a))
+        self._launch_ranges(kernel, dim, args, chunk=CPU_PARTICLES_PER_CHUNK, block_dim=self.block_dim,
+                            ranges=ranges)
 
-    def _launch_ranges(self, kernel, dim: int, args, strided: bool = False, block_dim: int = 256,
-                       split_at: int | None = None, chunk: int | None = None) -> None:
-        """Launch a kernel whose thread t handles item first + t * stride, split on the CPU into one
-        range per worker: contiguous (stride 1), or with ``strided`` every workers-th item; with
-        ``split_at``, a range of [0, split_at) and one of [split_at, dim) per worker, run one
-        after the other. ``args(worker, first, stride)`` gives (inputs, outputs) and is called just
-        before that worker's launch is packed. ``chunk``: the kernel's thread handles that many
-        items, and takes the range's count and the chunk after its inputs (binning, the gather)."""
-
-        def pack(w, first, stride, count):
-            inputs, outputs = args(w, first, stride)
-            if chunk is None:
-                return count, inputs, outputs
-            return -(-count // chunk), [*inputs, count, chunk], outputs
-
-        workers = self.workers
-        if workers == 1 or dim < 2 * workers:
-            self._launch(kernel, *pack(0, 0, 1, dim), block_dim=block_dim)
+    def _launch_ranges(self, kernel, dim: int, args, chunk: int = 1, block_dim: int = 256, ranges=None) -> None:
+        """Launch a kernel that takes a Team after its inputs over items [0, dim): on CUDA a thread
+        per item; on the CPU a launch on each of the solver's threads, which claim the items in
+        chunks of ``chunk`` (kernels/team.py), or with ``ranges`` take fixed ranges (see
+        _Program.launch). ``args(thread)`` gives (inputs, outputs)."""
+        m = self.model
+        if m.device.is_cuda:
+            inputs, outputs = args(0)
+            wp.launch(kernel, dim=dim, device=m.device, inputs=[*inputs, solo_team(dim)], outputs=list(outputs),
+                      block_dim=block_dim)
             return
-        ranges = [[] for _ in range(workers)]
-        if strided:
-            for w in range(workers):
-                ranges[w].append((w, workers, len(range(w, dim, workers))))
+        if dim <= 0:
+            return
+        if self._recording is not None:
+            self._recording.launch(kernel, dim, args, chunk, block_dim, ranges)
         else:
-            for lo, hi in ((0, split_at), (split_at, dim)) if split_at else ((0, dim),):
-                bounds = [lo + (hi - lo) * w // workers for w in range(workers + 1)]
-                for w in range(workers):
-                    ranges[w].append((bounds[w], 1, bounds[w + 1] - bounds[w]))
-        launches = []
-        for w, parts in enumerate(ranges):
-            cmds = []
-            for first, stride, count in parts:
-                threads, inputs, outputs = pack(w, first, stride, count)
-                if count > 0:
-                    cmds.append(wp.launch(kernel, dim=threads, device=self.model.device,
-                                          inputs=inputs, outputs=list(outputs), record_cmd=True))
-            launches.append(cmds)
-        self._call(self._run_together(launches))
-
-    def _run_together(self, launches):
-        """A call that runs each worker's packed CPU launches, the workers at once: the first's on
-        this thread (a launch releases Python's lock too), the others' on the worker pool."""
-        pool = self._pool
-
-        def run_all(cmds):
-            for cmd in cmds:
-                cmd.launch()
-
-        jobs = [lambda cmds=cmds: run_all(cmds) for cmds in launches[1:]]
-
-        def run():
-            pool.start(jobs)
-            try:
-                run_all(launches[0])
-            finally:
-                pool.wait(len(jobs))
-
-        return run
+            program = _Program(self)
+            program.launch(kernel, dim, args, chunk, block_dim, ranges)
+            program.finish().run()
 
     # -- diagnostics ---------------------------------------------------------------------
     def count_neighbors(self, x: wp.array) -> np.ndarray:
@@ -736,6 +888,8 @@ class Solver:
 
     def read_status(self) -> np.ndarray:
         """The device's check counters (one host synchronisation), the workers' merged."""
+        if not self.model.device.is_cuda:
+            self._join()
         status = self.status.numpy()
         for other in self.worker_status[1:]:
             more = other.numpy()
@@ -754,7 +908,9 @@ class Solver:
     def check_positions(self, state: State) -> None:
         """Run the escape and NaN checks on positions that no step has binned yet."""
         m = self.model
+        g = _struct_copy(self.neighbor_grid)
+        g.wall_skip = 0  # marks no cell: the next step's binning marks cell_fluid afresh
         wp.launch(grid_kernels.bin_particles, dim=m.particle_count, device=m.device,
-                  inputs=[state.particle_x, state.particle_x, m.constants, self.neighbor_grid, m.bin_count,
-                          state.particle_id, 0, m.particle_count, 1],
+                  inputs=[state.particle_x, state.particle_x, m.constants, g, m.bin_count,
+                          state.particle_id, solo_team(m.particle_count)],
                   outputs=[state.particle_kind, self.cell_key, self.sorted_index, self.status])

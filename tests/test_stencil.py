@@ -131,7 +131,7 @@ def test_order_within_bins_undoes_any_order_of_the_atomics():
 
 @pytest.mark.parametrize("order", ["nearly sorted", "shuffled"])
 def test_sort_gives_numpy_stable_order(order, device):
-    """The step's sort (on the CPU an insertion sort, with the radix sort after it where it runs
+    """The step's sort (on the CPU an insertion sort, with the merge sort after it where it runs
     over its budget of moves; on CUDA the counting sort) orders the slots as numpy's stable argsort,
     equal keys and retired particles (the sentinel key) included."""
     sim = mpswarp.Simulation(small_scene(particle_spacing=0.146 / 16), device=device)
@@ -185,6 +185,22 @@ def test_hand_off_runs_every_job_and_reraises_an_error():
     assert seen[-1] == 1
 
 
+def test_a_failed_cpu_thread_releases_the_barriers_and_its_error_is_raised():
+    """If one of the CPU threads fails in a step (here its graph replay is swapped for a call that
+    raises), the main thread passes every barrier instead of waiting for it, and the step raises
+    that thread's error."""
+    sim = mpswarp.Simulation(small_scene(particle_spacing=0.146 / 8), device="cpu", workers=2)
+    sim.step(2)
+    program = next(iter(sim.solver._programs.values()))[2]  # the next step's: A -> B
+
+    def fail():
+        raise ValueError("thread failed")
+
+    program.calls[1][:] = [fail]
+    with pytest.raises(ValueError, match="thread failed"):
+        sim.step(1, check=False)
+
+
 def test_cpu_workers_merge_their_flags():
     """Two particles break the grid margin, one at the bottom and one at the top of the column,
     so in different workers' ranges of the cell order: the error names the lower particle id
@@ -204,27 +220,31 @@ def test_cpu_workers_merge_their_flags():
     assert messages[1] == messages[0] and messages[2] == messages[0]
 
 
-def test_replayed_cpu_steps_raise_flags_in_each_workers_own_status():
+def test_replayed_cpu_steps_merge_the_threads_flags():
     """In a replayed CPU step (the third: the first two record their launches), a particle at
-    the top of the column, in the second worker's range of the cell order, that breaks the grid
-    margin is counted in that worker's status array only: each worker's launches keep a pass
-    struct of their own, whatever the struct the step built holds by then."""
+    the top of the column that breaks the grid margin is counted, with the neighbours its
+    collisions push, in the status of whichever thread took it (a Warp CPU atomic is a plain
+    read-modify-write, so each thread raises flags in its own), and the check reports the same
+    count and first particle on two threads as on one."""
     scene = small_scene(particle_spacing=0.146 / 8)
-    sim = mpswarp.Simulation(scene, device="cpu", workers=2)
-    sim.step(2)
-    assert len(sim.solver._programs) == 2
-    fluid = np.flatnonzero(sim.particle_kinds() == mpswarp.FLUID)
-    top = fluid[np.argmax(sim.particle_positions()[fluid, 1])]
-    slot = int(np.flatnonzero(sim.state.particle_id.numpy() == top)[0])
-    assert slot >= sim.fluid_count // 2
-    u = sim.state.particle_u.numpy()
-    u[slot, 0] = 0.5 * scene.l0 / scene.time_step
-    sim.state.particle_u.assign(u)
-    sim.step(1, check=False)
-    counts = [int(status.numpy()[STATUS_MARGIN_COUNT]) for status in sim.solver.worker_status]
-    assert counts[0] == 0 and counts[1] > 0  # it, and the neighbours its collisions push
-    with pytest.raises(SimulationError, match=rf"step 2: {counts[1]} of .* margin"):
-        sim.check()
+    reports = []
+    for workers in (1, 2):
+        sim = mpswarp.Simulation(scene, device="cpu", workers=workers)
+        sim.step(2)
+        assert len(sim.solver._programs) == 2
+        fluid = np.flatnonzero(sim.particle_kinds() == mpswarp.FLUID)
+        top = fluid[np.argmax(sim.particle_positions()[fluid, 1])]
+        slot = int(np.flatnonzero(sim.state.particle_id.numpy() == top)[0])
+        u = sim.state.particle_u.numpy()
+        u[slot, 0] = 0.5 * scene.l0 / scene.time_step
+        sim.state.particle_u.assign(u)
+        sim.step(1, check=False)
+        counts = [int(status.numpy()[STATUS_MARGIN_COUNT]) for status in sim.solver.worker_status]
+        assert len(counts) == workers and sum(counts) > 0
+        with pytest.raises(SimulationError, match=rf"step 2: {sum(counts)} of .* margin") as err:
+            sim.check()
+        reports.append(str(err.value))
+    assert reports[1] == reports[0]
 
 
 @pytest.mark.parametrize("lanes", [2, 9])
