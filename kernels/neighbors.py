@@ -39,9 +39,11 @@ particles, so they share the same neighbour cubes while they are hot in cache).
 All kernels of one (grid, search) configuration are built into one Warp module, so a
 configuration costs one compilation however many passes it has. Every pass kernel takes its
 items (particles, or cubes for the cell loop) from a :class:`~mpswarp.kernels.team.Team`: one per
-thread on CUDA; on the CPU device, where one launch runs on one thread, chunks that the solver's
-threads claim from a shared counter while they run the pass at once (each writes only its own
-items' results), so that cubes and particles of uneven cost even out between the threads.
+thread on CUDA. On the CPU device, where one launch runs on one thread, the solver's threads run
+each pass at once, each writing only its own items' results: the passes over the lists loop over
+ranges that the threads claim from each other (so particles of uneven cost even out between
+them), the passes that read the grid take one item per task in a fixed range per thread
+(``kernels/team.py`` says why).
 """
 
 import warp as wp
