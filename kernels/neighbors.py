@@ -560,7 +560,44 @@ def _make_kernel(spec, grid, search, module):
     raise ValueError(f"unknown search {search!r}; expected one of {SEARCHES}")
 
 
-def _make_list_kernel(spec, module):
+def _pass_kernel(module, name, data_type, one, looped):
+    """The kernel of a pass over the lists: ``one(g, x, kind, c, d, i)`` (inlined) for item i.
+
+    ``looped`` (the CPU device): the launch's one task per thread claims ranges of the items with
+    the other threads' launches and loops over them (kernels/team.py). Otherwise (CUDA) a thread
+    takes one item, with no loop: with one, the step at 2.68M particles took 2.64 against 2.39 ms
+    on an NVIDIA H100.
+    """
+    if looped:
+
+        @wp.kernel(module=module, name=name)
+        def kernel(
+            g: NeighborGrid, x: wp.array[wp.vec3], kind: wp.array[wp.int32], c: Constants,
+            d: data_type, team: Team,
+        ):
+            tid = wp.tid()
+            lo, hi = team_next(team, tid, -1)
+            while lo < hi:
+                item = lo
+                while item < hi:
+                    one(g, x, kind, c, d, team.first + item * team.stride)
+                    item += 1
+                lo, hi = team_next(team, tid, hi)
+            team_done(team, tid)
+
+    else:
+
+        @wp.kernel(module=module, name=name)
+        def kernel(
+            g: NeighborGrid, x: wp.array[wp.vec3], kind: wp.array[wp.int32], c: Constants,
+            d: data_type, team: Team,
+        ):
+            one(g, x, kind, c, d, team.first + wp.tid() * team.stride)
+
+    return kernel
+
+
+def _make_list_kernel(spec, module, looped):
     """Pass ``spec`` over the neighbour lists that the density pass recorded.
 
     A list holds, in the grid loop's reading order, the fluid and wall j (LIST_KINDS: what every
@@ -589,41 +626,32 @@ def _make_list_kernel(spec, module):
     targets = spec.targets
     data_type = spec.data_type
 
-    @wp.kernel(module=module, name=f"{spec.name}_list")
-    def kernel(
+    @wp.func(inline=True)
+    def one(
         g: NeighborGrid, x: wp.array[wp.vec3], kind: wp.array[wp.int32], c: Constants,
-        d: data_type, team: Team,
+        d: data_type, i: int,
     ):
-        tid = wp.tid()
-        lo, hi = team_next(team, tid, -1)
-        while lo < hi:
-            item = lo
-            while item < hi:
-                i = team.first + item * team.stride
-                if in_mask(kind[i], targets):
-                    count = g.list_count[i]
-                    if wp.static(may_be_stale):
-                        if g.list_stale[0] != 0:
-                            count = g.list_capacity + 1  # the grid, for every particle alike
-                    if count > g.list_capacity:
-                        finish(c, d, i, x[i], process(g, x, kind, c, d, i, 0, 1))
-                    else:
-                        xi = x[i]
-                        acc = init(c, d, i)
-                        at = i * g.list_stride_i
-                        end = at + count * g.list_stride_k
-                        while at < end:
-                            acc = visit(c, d, x, kind, i, xi, g.list_index[at], acc)
-                            at += g.list_stride_k
-                        finish(c, d, i, xi, acc)
-                item += 1
-            lo, hi = team_next(team, tid, hi)
-        team_done(team, tid)
+        if in_mask(kind[i], targets):
+            count = g.list_count[i]
+            if wp.static(may_be_stale):
+                if g.list_stale[0] != 0:
+                    count = g.list_capacity + 1  # the grid, for every particle alike
+            if count > g.list_capacity:
+                finish(c, d, i, x[i], process(g, x, kind, c, d, i, 0, 1))
+            else:
+                xi = x[i]
+                acc = init(c, d, i)
+                at = i * g.list_stride_i
+                end = at + count * g.list_stride_k
+                while at < end:
+                    acc = visit(c, d, x, kind, i, xi, g.list_index[at], acc)
+                    at += g.list_stride_k
+                finish(c, d, i, xi, acc)
 
-    return kernel
+    return _pass_kernel(module, f"{spec.name}_list", data_type, one, looped)
 
 
-def _make_record_kernel(spec, module):
+def _make_record_kernel(spec, module, looped):
     """Pass ``spec`` (density) over the grid, recording each fluid particle's neighbour list.
 
     A fluid particle sums exactly as the grid loop does (same test, same order) and lists every
@@ -668,67 +696,64 @@ def _make_record_kernel(spec, module):
             j += 1
         return acc, count
 
-    @wp.kernel(module=module, name=f"{spec.name}_record")
-    def kernel(
+    @wp.func(inline=True)
+    def one(
         g: NeighborGrid, x: wp.array[wp.vec3], kind: wp.array[wp.int32], c: Constants,
-        d: data_type, team: Team,
+        d: data_type, i: int,
     ):
-        tid = wp.tid()
-        lo, hi = team_next(team, tid, -1)
-        while lo < hi:
-            item = lo
-            while item < hi:
-                i = team.first + item * team.stride
-                ki = kind[i]
-                if in_mask(ki, targets):
-                    xi = x[i]
-                    acc = init(c, d, i)
-                    listed = ki == FLUID
-                    q = (xi - g.origin) * g.inv_cell
-                    # at the build positions: the lists' reach (padded against the clip's rounding) for
-                    # both spans, and for walls too, which then read the same rows as the fluid in their
-                    # warp (a wall sums only the j within re of it)
-                    rc = (c.list_reach + BUILD_REACH_PAD * c.l0) * g.inv_cell
-                    rows = stencil_rows(g, q, rc)
-                    parts = 1 + g.split
-                    if not listed:
-                        if g.wall_skip != 0 and not fluid_near(g, xi):
-                            rows = wp.vec4i(0, -1, 0, -1)  # no row: n = init
-                        elif g.split != 0:  # as process: the static part summed once, then the fluid
-                            acc = acc + g.static_n[i]
-                            parts = 1
-                    elif parts > 1:
-                        if not statics_near(g, q):
-                            parts = 1
-                    base = i * g.list_stride_i
-                    count = int(0)
-                    fluid_span = g.split != 0  # the split layout's first span holds the fluid only
-                    for kz in range(rows[2], rows[3] + 1):
-                        for ky in range(rows[0], rows[1] + 1):
-                            bins = row_bins(g, q, rc, ky, kz)
-                            acc, count = record_span(g, c, d, x, kind, i, xi, listed, fluid_span, base,
-                                                     part_span(g, 0, bins), acc, count)
-                            if parts > 1:
-                                acc, count = record_span(g, c, d, x, kind, i, xi, listed, False, base,
-                                                         part_span(g, 1, bins), acc, count)
-                    if listed:
-                        g.list_count[i] = count
-                    finish(c, d, i, xi, acc)
-                item += 1
-            lo, hi = team_next(team, tid, hi)
-        team_done(team, tid)
+        ki = kind[i]
+        if in_mask(ki, targets):
+            xi = x[i]
+            acc = init(c, d, i)
+            listed = ki == FLUID
+            q = (xi - g.origin) * g.inv_cell
+            # at the build positions: the lists' reach (padded against the clip's rounding) for
+            # both spans, and for walls too, which then read the same rows as the fluid in their
+            # warp (a wall sums only the j within re of it)
+            rc = (c.list_reach + BUILD_REACH_PAD * c.l0) * g.inv_cell
+            rows = stencil_rows(g, q, rc)
+            parts = 1 + g.split
+            if not listed:
+                if g.wall_skip != 0 and not fluid_near(g, xi):
+                    rows = wp.vec4i(0, -1, 0, -1)  # no row: n = init
+                elif g.split != 0:  # as process: the static part summed once, then the fluid
+                    acc = acc + g.static_n[i]
+                    parts = 1
+            elif parts > 1:
+                if not statics_near(g, q):
+                    parts = 1
+            base = i * g.list_stride_i
+            count = int(0)
+            fluid_span = g.split != 0  # the split layout's first span holds the fluid only
+            for kz in range(rows[2], rows[3] + 1):
+                for ky in range(rows[0], rows[1] + 1):
+                    bins = row_bins(g, q, rc, ky, kz)
+                    acc, count = record_span(g, c, d, x, kind, i, xi, listed, fluid_span, base,
+                                             part_span(g, 0, bins), acc, count)
+                    if parts > 1:
+                        acc, count = record_span(g, c, d, x, kind, i, xi, listed, False, base,
+                                                 part_span(g, 1, bins), acc, count)
+            if listed:
+                g.list_count[i] = count
+            finish(c, d, i, xi, acc)
 
-    return kernel
+    return _pass_kernel(module, f"{spec.name}_record", data_type, one, looped)
 
 
 _CACHE = {}
 
 
-def neighbor_kernels(grid: str, search: str) -> dict:
-    """All neighbour-pass kernels of one configuration, by pass name, in one Warp module."""
-    key = (grid, search)
+def neighbor_kernels(grid: str, search: str, looped: bool = False) -> dict:
+    """All neighbour-pass kernels of one configuration, by pass name, in one Warp module.
+
+    ``looped``: the passes over the lists loop over claimed ranges (the CPU device's form, see
+    _pass_kernel); the dense particle loop's module then has a name of its own, so that each
+    device compiles only its own form."""
+    lists = grid == "dense" and search == "particle-loop"
+    looped = bool(looped) and lists
+    key = (grid, search, looped)
     if key not in _CACHE:
-        module = wp.get_module(f"mpswarp_{grid}_{search}".replace("-", "_"))
+        module = wp.get_module(f"mpswarp_{grid}_{search}{'_looped' if looped else ''}".replace("-", "_"))
         module.options.update(_MODULE_OPTIONS)
         kernels = {spec.name: _make_kernel(spec, grid, search, module) for spec in PASSES}
         if search == "particle-loop":
@@ -737,8 +762,8 @@ def neighbor_kernels(grid: str, search: str) -> dict:
         if grid == "dense" and search == "particle-loop":
             for spec in PASSES:
                 if spec.records:
-                    kernels[spec.name + ":list"] = _make_record_kernel(spec, module)
+                    kernels[spec.name + ":list"] = _make_record_kernel(spec, module, looped)
                 elif spec.name in ("viscosity", "pmin", "gradient", "collision"):
-                    kernels[spec.name + ":list"] = _make_list_kernel(spec, module)
+                    kernels[spec.name + ":list"] = _make_list_kernel(spec, module, looped)
         _CACHE[key] = kernels
     return _CACHE[key]

@@ -324,7 +324,7 @@ class Solver:
             raise ValueError("the cell loop walks the cells of the dense grid: use grid='dense'")
         source = "all-pairs" if self.search == "all-pairs" else self.grid
         loop = "cell-loop" if self.search == "cell-loop" else "particle-loop"
-        self.kernels = neighbor_kernels(source, loop)
+        self.kernels = neighbor_kernels(source, loop, looped=not model.device.is_cuda)
         phys = model.scene.physics
         self.viscous = model.scene.effective_viscosity > 0.0  # physical or artificial
         self.pmin = phys.pressure_gradient == "pmin"
