@@ -3,22 +3,22 @@
 Every pass kernel takes a :class:`Team`. On CUDA a thread takes one item, as a plain launch does.
 On the CPU device, where Warp runs a launch on one thread, a step runs as one launch per pass on
 each of the solver's threads at once (``Solver``; each thread replays its launches as one Warp
-CPU graph), and the threads meet between passes at barriers that spin instead of sleeping. The
-step's own passes (lists, binning, the gather) loop over the items :func:`team_next` gives them:
-the launch's one task claims ranges of the pass's items, shared with the other threads'
-launches. The kernels that read the grid in every pass (the paper's variants without lists) take
-one item per task, a fixed range per thread, between barriers of their own (``team_barrier``):
-written as a loop, clang compiles them 1.5-2.3x slower on the CPU (dam_break_2d: 10.0 against
-6.8 ms per step without lists, 16.3 against 7.1 with the cell loop, one thread), and with the
-barrier's atomics in them 12-35 % slower (they keep the compiler from hoisting the per-task copy
-of the kernel's structs out of Warp's task loop). A thread that sleeps on a
-lock wakes ~30 us after it is released on the 2-core development machine, against passes of
-50-900 us, six of them a step; with claims, a thread that starts late takes less.
+CPU graph), and the threads meet between passes at barriers that spin instead of sleeping: a
+thread that sleeps on a lock wakes ~30 us after it is released on the 2-core development
+machine, against passes of 50-900 us, six of them a step.
 
-Each thread claims first from its own share of the items, then from the others' (_CLAIM), in
-ranges that shrink to a chunk (16 particles, ~4 us in 2D), so the threads end within a chunk of
-each other. The loop over the items is written out in every kernel: a per-item function call, which takes its structs by value,
-made the 2D step 1.5x slower on the CPU.
+On the CPU the step's own passes (over the lists, binning, the gather) loop over the items
+:func:`team_next` gives them: the launch's one task claims ranges of the pass's items, first
+from its own share, then from the others' (_CLAIM), in ranges that shrink to a chunk (16
+particles, ~4 us in 2D), so that the threads end within a chunk of each other and a thread that
+starts late takes less. Their bodies are inlined functions (``wp.func(inline=True)``): called
+without inlining, with its structs by value, the 2D step was 1.5x slower. The kernels that read
+the grid in every pass (the paper's variants without lists) take one item per task, in a fixed
+range per thread, between barriers of their own (``team_barrier``): written as a loop, clang
+compiles them 1.5-2.3x slower (dam_break_2d, one thread: 10.0 against 6.8 ms per step without
+lists, 16.3 against 7.1 with the cell loop), and with the barrier's atomics in them 12-35 %
+slower (they keep the compiler from hoisting the per-task copy of the kernel's structs out of
+Warp's task loop).
 
 The barrier is a counter per thread, in ``Team.sync``: the last stage of the step that the
 thread finished. A launch of stage s starts once the main thread has finished stage s - 1 and
