@@ -369,6 +369,7 @@ class Solver:
                               dtype=wp.int32, device=dev)
         self._sync_host = None if dev.is_cuda else self._sync.numpy()
         self._pending = 0  # CPU threads whose last job may not have returned yet (_join)
+        self._solo_teams = {}  # CUDA: a launch's Team by its thread count
         # Warp's CPU atomics are plain read-modify-writes: each worker raises its flags in its own
         # status array (kept at the same step count), and read_status merges them.
         self.worker_status = [self.status] + [wp.array(_STATUS_INIT, dtype=wp.int32, device=dev)
@@ -861,7 +862,10 @@ class Solver:
         m = self.model
         if m.device.is_cuda:
             inputs, outputs = args(0)
-            wp.launch(kernel, dim=dim, device=m.device, inputs=[*inputs, solo_team(dim)], outputs=list(outputs),
+            team = self._solo_teams.get(dim)
+            if team is None:  # kept: a launch packs its struct arguments by value
+                team = self._solo_teams[dim] = solo_team(dim)
+            wp.launch(kernel, dim=dim, device=m.device, inputs=[*inputs, team], outputs=list(outputs),
                       block_dim=block_dim)
             return
         if dim <= 0:
