@@ -47,68 +47,51 @@ def bin_particles(
     t = wp.tid()
     lo, hi = team_next(team, t, -1)
     while lo < hi:
-        bin_slots(x, x_rest, c, g, sentinel, ids, team.first + lo, team.first + hi, kind, cell_key,
-                  sorted_index, status)
+        i = team.first + lo
+        end = team.first + hi
+        while i < end:
+            k = kind[i]
+            xi = wp.vec3(0.0)
+            if k == FLUID:
+                xi = x[i]
+                finite = wp.isfinite(xi)
+                inside = (
+                    xi[0] >= c.box_lo[0] and xi[0] <= c.box_hi[0]
+                    and xi[1] >= c.box_lo[1] and xi[1] <= c.box_hi[1]
+                    and xi[2] >= c.box_lo[2] and xi[2] <= c.box_hi[2]
+                )
+                if not finite:
+                    wp.atomic_add(status, STATUS_NAN_COUNT, 1)
+                    wp.atomic_min(status, STATUS_NAN_PARTICLE, ids[i])
+                    wp.atomic_min(status, STATUS_NAN_STEP, status[STATUS_STEP])
+                elif not inside:
+                    wp.atomic_add(status, STATUS_ESCAPED_COUNT, 1)
+                    wp.atomic_min(status, STATUS_ESCAPED_PARTICLE, ids[i])
+                    wp.atomic_min(status, STATUS_ESCAPED_STEP, status[STATUS_STEP])
+                if not (finite and inside):
+                    # Out of every neighbour sum from now on; the host decides whether that is an error.
+                    kind[i] = RETIRED
+                    k = RETIRED
+            else:  # loaded only here: a fluid particle reads x alone
+                xi = x_rest[i]
+            key = sentinel
+            if k != RETIRED:
+                q = (xi - g.origin) * g.inv_cell
+                bins_x = g.dims[0] * g.x_bins
+                bx = wp.clamp(int(wp.floor(q[0] * float(g.x_bins))), 0, bins_x - 1)
+                ry = wp.clamp(int(wp.floor(q[1] * g.row_scale[0])), 0, g.row_dims[0] - 1)
+                rz = wp.clamp(int(wp.floor(q[2] * g.row_scale[1])), 0, g.row_dims[1] - 1)
+                key = (rz * g.row_dims[0] + ry) * bins_x + bx
+                if k == FLUID and g.wall_skip != 0:
+                    cy = wp.clamp(int(wp.floor(q[1])), 0, g.dims[1] - 1)
+                    cz = wp.clamp(int(wp.floor(q[2])), 0, g.dims[2] - 1)
+                    # every writer writes 1: no race to lose
+                    g.cell_fluid[(cz * g.dims[1] + cy) * g.dims[0] + bx // g.x_bins] = 1
+            cell_key[i] = key
+            sorted_index[i] = i
+            i += 1
         lo, hi = team_next(team, t, hi)
     team_done(team, t)
-
-
-@wp.func
-def bin_slots(
-    x: wp.array[wp.vec3],
-    x_rest: wp.array[wp.vec3],
-    c: Constants,
-    g: NeighborGrid,
-    sentinel: int,
-    ids: wp.array[wp.int32],
-    i: int,
-    end: int,
-    kind: wp.array[wp.int32],
-    cell_key: wp.array[wp.int32],
-    sorted_index: wp.array[wp.int32],
-    status: wp.array[wp.int32],
-):
-    while i < end:
-        k = kind[i]
-        xi = wp.vec3(0.0)
-        if k == FLUID:
-            xi = x[i]
-            finite = wp.isfinite(xi)
-            inside = (
-                xi[0] >= c.box_lo[0] and xi[0] <= c.box_hi[0]
-                and xi[1] >= c.box_lo[1] and xi[1] <= c.box_hi[1]
-                and xi[2] >= c.box_lo[2] and xi[2] <= c.box_hi[2]
-            )
-            if not finite:
-                wp.atomic_add(status, STATUS_NAN_COUNT, 1)
-                wp.atomic_min(status, STATUS_NAN_PARTICLE, ids[i])
-                wp.atomic_min(status, STATUS_NAN_STEP, status[STATUS_STEP])
-            elif not inside:
-                wp.atomic_add(status, STATUS_ESCAPED_COUNT, 1)
-                wp.atomic_min(status, STATUS_ESCAPED_PARTICLE, ids[i])
-                wp.atomic_min(status, STATUS_ESCAPED_STEP, status[STATUS_STEP])
-            if not (finite and inside):
-                # Out of every neighbour sum from now on; the host decides whether that is an error.
-                kind[i] = RETIRED
-                k = RETIRED
-        else:  # loaded only here: a fluid particle reads x alone
-            xi = x_rest[i]
-        key = sentinel
-        if k != RETIRED:
-            q = (xi - g.origin) * g.inv_cell
-            bins_x = g.dims[0] * g.x_bins
-            bx = wp.clamp(int(wp.floor(q[0] * float(g.x_bins))), 0, bins_x - 1)
-            ry = wp.clamp(int(wp.floor(q[1] * g.row_scale[0])), 0, g.row_dims[0] - 1)
-            rz = wp.clamp(int(wp.floor(q[2] * g.row_scale[1])), 0, g.row_dims[1] - 1)
-            key = (rz * g.row_dims[0] + ry) * bins_x + bx
-            if k == FLUID and g.wall_skip != 0:
-                cy = wp.clamp(int(wp.floor(q[1])), 0, g.dims[1] - 1)
-                cz = wp.clamp(int(wp.floor(q[2])), 0, g.dims[2] - 1)
-                # every writer writes 1: no race to lose
-                g.cell_fluid[(cz * g.dims[1] + cy) * g.dims[0] + bx // g.x_bins] = 1
-        cell_key[i] = key
-        sorted_index[i] = i
-        i += 1
 
 
 @wp.kernel

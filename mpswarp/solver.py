@@ -142,13 +142,13 @@ class _Program:
         self.waiting = False  # whether the main thread has waited for the others since `parallel`
         self.signalled = True  # whether the main thread's counter has reached `stage`
 
-    def _team(self, member: int, count: int, chunk: int) -> Team:
+    def _team(self, member: int, count: int, chunk: int, need_others: int) -> Team:
         team = solo_team(count, chunk=chunk)
         if self.members == 1:
             return team
         team.member, team.members, team.sync = member, self.members, self.solver._sync
         team.need_main = self.stage - 1
-        team.need_others = self.parallel_before
+        team.need_others = need_others
         team.done = self.stage
         team.claim = sync_header(self.members) + (self.stage - 1) * self.members * SYNC_STRIDE
         team.tasks = 1  # which claims chunks until none is left
@@ -161,7 +161,7 @@ class _Program:
         ``count`` items in chunks of ``chunk``."""
         dev = self.solver.model.device
         self._close_serial()
-        self.parallel_before = self.parallel
+        before = self.parallel  # the other threads' last stage with work
         self.stage += 1
         if self.stage > _MAX_STAGES:
             raise RuntimeError(f"a CPU step of more than {_MAX_STAGES} stages")
@@ -169,11 +169,11 @@ class _Program:
         for w in range(self.members):
             inputs, outputs = args(w)
             if ranges is None:
-                teams = [self._team(w, count, chunk)]
+                teams = [self._team(w, count, chunk, before)]
             else:  # launches on their own, between barriers
                 teams = [solo_team(n, first=first, stride=stride) for first, stride, n in ranges[w] if n > 0]
                 if self.members > 1:
-                    self._barrier(member=w, need_main=self.stage - 1, need_others=self.parallel_before)
+                    self._barrier(member=w, need_main=self.stage - 1, need_others=before)
             for team in teams:
                 self.calls[w].append(wp.launch(kernel, dim=team.tasks, device=dev, inputs=[*inputs, team],
                                                outputs=list(outputs), block_dim=block_dim, record_cmd=True).launch)
@@ -191,13 +191,18 @@ class _Program:
             if not self.serial and not beside:
                 self.stage += 1
                 self.serial, self.signalled = True, False
-            if not self.waiting and self.parallel > 0 and not beside:
-                self._barrier(need_others=self.parallel)
-                self.waiting = True
+            if not beside:
+                self._wait_for_others()
             if beside:  # the serial stage ends before it: a later host call opens another
                 self._close_serial()
                 self.serial = False
         self.calls[0].append(fn)
+
+    def _wait_for_others(self) -> None:
+        """The main thread waits for the others' last parallel stage (once since it)."""
+        if not self.waiting and self.parallel > 0:
+            self._barrier(need_others=self.parallel)
+            self.waiting = True
 
     def _close_serial(self) -> None:
         if self.members > 1 and not self.signalled:
@@ -213,9 +218,8 @@ class _Program:
 
     def finish(self) -> "_Program":
         """End the program: the main thread waits for the others at its end."""
-        if self.members > 1 and not self.waiting and self.parallel > 0:
-            self._barrier(need_others=self.parallel)
-            self.waiting = True
+        if self.members > 1:
+            self._wait_for_others()
         return self
 
     def capture(self) -> "_Program":
