@@ -75,6 +75,10 @@ class Constants:
     list_drift2: float  # (LIST_SKIN l0 / 2)^2: a move beyond it since r* makes the lists stale
     box_lo: wp.vec3
     box_hi: wp.vec3
+    # the dense grid's cells (of side re + 0.2 l0), by which the lists' staleness is kept
+    grid_origin: wp.vec3
+    grid_inv_cell: float
+    grid_dims: wp.vec3i
 
 
 @wp.func
@@ -88,3 +92,19 @@ def weight(r: float, re: float) -> float:
 @wp.func
 def in_mask(kind: int, mask: int) -> bool:
     return ((1 << kind) & mask) != 0
+
+
+@wp.func
+def cell_of(c: Constants, x: wp.vec3) -> wp.vec3i:
+    """The grid cell holding x, taken into the grid (x outside it is the checks' business)."""
+    q = (x - c.grid_origin) * c.grid_inv_cell
+    return wp.vec3i(
+        wp.clamp(int(wp.floor(q[0])), 0, c.grid_dims[0] - 1),
+        wp.clamp(int(wp.floor(q[1])), 0, c.grid_dims[1] - 1),
+        wp.clamp(int(wp.floor(q[2])), 0, c.grid_dims[2] - 1),
+    )
+
+
+@wp.func
+def cell_index(c: Constants, k: wp.vec3i) -> int:
+    return (k[2] * c.grid_dims[1] + k[1]) * c.grid_dims[0] + k[0]

@@ -56,6 +56,8 @@ from .common import (
     MASK_FLUID_WALL,
     MASK_PRESENT,
     Constants,
+    cell_index,
+    cell_of,
     in_mask,
 )
 from .team import Team, team_done, team_next
@@ -64,6 +66,20 @@ GRIDS = ("dense", "hash", "all-pairs")
 SEARCHES = ("particle-loop", "cell-loop")
 
 _MODULE_OPTIONS = {"enable_backward": False, "optimization_level": 3}
+# CUDA: the passes over the lists read this many entries at a time, the indices and positions
+# first, so that their gathers overlap (1: one by one; 2 also works).
+LIST_UNROLL = 4
+# CUDA: the most registers a thread of a pass over the lists, and of the recording pass, may use
+# (None: the compiler's choice, 53-69 and 64). These passes wait on gathers: more resident warps
+# hide more of that than the few values the cap spills to L1 cost. On an NVIDIA H100 at 2.68M
+# particles, the step from rest took 2.32 ms without either, 1.93 with the lists' loads two at a
+# time and both caps at 48 (benchmarks/results/gpu_step_cuda0.md has the current figures).
+LIST_MAX_REGISTERS = 48
+RECORD_MAX_REGISTERS = 56
+# The CUDA module of the lists compiles without fused multiply-adds: with them the compiler fuses
+# the unrolled loop's arithmetic otherwise than the grid loop's, and the lists' sums would differ
+# from the grid's in the last bit (tests/test_neighbor_list.py holds them to bit for bit).
+LIST_MODULE_FUSE_FP = False
 # The kinds the neighbour lists hold: those every pass that reads them sums over (density, which
 # records them, also sums the dummies, from the grid).
 LIST_KINDS = MASK_FLUID_WALL
@@ -102,9 +118,10 @@ class NeighborGrid:
     # GPU: coalesced).
     list_index: wp.array[wp.int32]
     list_count: wp.array[wp.int32]  # true count: above list_capacity the passes read the grid
-    # 1: a particle moved more than LIST_SKIN l0 / 2 since the lists' r* (or there are no lists
-    # yet): the viscosity pass reads the grid. Raised by the last passes of a step, cleared after
-    # the next step's viscosity pass.
+    # Per cell: 1 within one cell of the build cell of a particle that moved more than
+    # LIST_SKIN l0 / 2 since the lists' r* (everywhere while there are no lists): the viscosity
+    # pass reads the grid for the particles in it (passes.flag_drift). Raised by the last passes
+    # of a step, cleared after the next step's viscosity pass.
     list_stale: wp.array[wp.int32]
     list_capacity: int
     list_stride_i: int
@@ -182,13 +199,46 @@ PASSES = (
 )
 
 
-def _make_visit(spec, check_kind=True):
-    """i's visit of candidate j. ``check_kind=False``: j is known to be a source (a listed
-    neighbour: the lists hold only LIST_KINDS), so its kind is not loaded."""
+def _make_visit_at(spec, check_kind=True):
+    """i's visit of candidate j at its position xj (already loaded). ``check_kind=False``: j is
+    known to be a source (a listed neighbour: the lists hold only LIST_KINDS), so its kind is
+    not loaded."""
     pair = spec.pair
     data_type = spec.data_type
     acc_type = spec.acc_type
     sources = spec.sources
+
+    @wp.func
+    def visit_at(
+        c: Constants,
+        d: data_type,
+        kind: wp.array[wp.int32],
+        i: int,
+        xi: wp.vec3,
+        j: int,
+        xj: wp.vec3,
+        acc: acc_type,
+    ) -> acc_type:
+        if j != i:
+            xij = xj - xi
+            r2 = wp.dot(xij, xij)
+            # Distance first: most candidates of the 3^d stencil lie beyond re, and their kind
+            # need not be loaded at all.
+            if r2 < c.re2 and r2 > c.coincident2:
+                if wp.static(not check_kind):
+                    return pair(c, d, i, j, xij, r2, acc)
+                elif in_mask(kind[j], sources):
+                    return pair(c, d, i, j, xij, r2, acc)
+        return acc
+
+    return visit_at
+
+
+def _make_visit(spec, check_kind=True):
+    """i's visit of candidate j (see _make_visit_at)."""
+    visit_at = _make_visit_at(spec, check_kind)
+    data_type = spec.data_type
+    acc_type = spec.acc_type
 
     @wp.func
     def visit(
@@ -201,17 +251,7 @@ def _make_visit(spec, check_kind=True):
         j: int,
         acc: acc_type,
     ) -> acc_type:
-        if j != i:
-            xij = x[j] - xi
-            r2 = wp.dot(xij, xij)
-            # Distance first: most candidates of the 3^d stencil lie beyond re, and their kind
-            # need not be loaded at all.
-            if r2 < c.re2 and r2 > c.coincident2:
-                if wp.static(not check_kind):
-                    return pair(c, d, i, j, xij, r2, acc)
-                elif in_mask(kind[j], sources):
-                    return pair(c, d, i, j, xij, r2, acc)
-        return acc
+        return visit_at(c, d, kind, i, xi, j, x[j], acc)
 
     return visit
 
@@ -560,7 +600,7 @@ def _make_kernel(spec, grid, search, module):
     raise ValueError(f"unknown search {search!r}; expected one of {SEARCHES}")
 
 
-def _pass_kernel(module, name, data_type, one, looped):
+def _pass_kernel(module, name, data_type, one, looped, max_registers=None):
     """The kernel of a pass over the lists: ``one(g, x, kind, c, d, i)`` (inlined) for item i.
 
     ``looped`` (the CPU device): the launch's one task per thread claims ranges of the items with
@@ -587,7 +627,7 @@ def _pass_kernel(module, name, data_type, one, looped):
 
     else:
 
-        @wp.kernel(module=module, name=name)
+        @wp.kernel(module=module, name=name, cuda_max_registers=max_registers)
         def kernel(
             g: NeighborGrid, x: wp.array[wp.vec3], kind: wp.array[wp.int32], c: Constants,
             d: data_type, team: Team,
@@ -608,8 +648,9 @@ def _make_list_kernel(spec, module, looped):
     - the collision pass reads the corrected positions, each within the 0.2 l0 margin of r*, so
       its pairs, closer than the collision distance there, are within that + 0.4 l0 < re at r*;
     - the next step's viscosity pass reads the step's final positions: a pair within re there
-      was within re + LIST_SKIN l0 at r* while no particle moved more than LIST_SKIN l0 / 2
-      since (``flag_drift``); in a step after one did (``list_stale``), it reads the grid.
+      was within re + LIST_SKIN l0 at r* if neither particle moved more than LIST_SKIN l0 / 2
+      since; a particle in a cell next to one that did (``flag_drift``, ``list_stale``) reads
+      the grid instead.
     Either way the sums are the grid loop's, bit for bit (the same pairs, in the same order: a
     row's candidates in slot order, rows in turn, whatever the target's position). A particle
     whose list overflowed reads the grid.
@@ -621,6 +662,8 @@ def _make_list_kernel(spec, module, looped):
     # The next step's viscosity pass still loads the kinds: between steps the checks
     # (Simulation.check) may retire a listed particle that left the box.
     visit = _make_visit(spec, check_kind=may_be_stale)
+    visit_at = _make_visit_at(spec, check_kind=may_be_stale)
+    unroll = LIST_UNROLL if not looped else 1
     init = spec.init
     finish = spec.finish
     targets = spec.targets
@@ -634,21 +677,47 @@ def _make_list_kernel(spec, module, looped):
         if in_mask(kind[i], targets):
             count = g.list_count[i]
             if wp.static(may_be_stale):
-                if g.list_stale[0] != 0:
-                    count = g.list_capacity + 1  # the grid, for every particle alike
+                if g.list_stale[cell_index(c, cell_of(c, x[i]))] != 0:
+                    count = g.list_capacity + 1  # the grid, for the particles near a fast one
             if count > g.list_capacity:
                 finish(c, d, i, x[i], process(g, x, kind, c, d, i, 0, 1))
             else:
                 xi = x[i]
                 acc = init(c, d, i)
                 at = i * g.list_stride_i
-                end = at + count * g.list_stride_k
+                sk = g.list_stride_k
+                end = at + count * sk
+                if wp.static(unroll == 4):
+                    # four entries at a time, their loads first: the gathers overlap
+                    while at + 3 * sk < end:
+                        j0 = g.list_index[at]
+                        j1 = g.list_index[at + sk]
+                        j2 = g.list_index[at + 2 * sk]
+                        j3 = g.list_index[at + 3 * sk]
+                        x0 = x[j0]
+                        x1 = x[j1]
+                        x2 = x[j2]
+                        x3 = x[j3]
+                        acc = visit_at(c, d, kind, i, xi, j0, x0, acc)
+                        acc = visit_at(c, d, kind, i, xi, j1, x1, acc)
+                        acc = visit_at(c, d, kind, i, xi, j2, x2, acc)
+                        acc = visit_at(c, d, kind, i, xi, j3, x3, acc)
+                        at += 4 * sk
+                if wp.static(unroll >= 2):
+                    while at + sk < end:
+                        j0 = g.list_index[at]
+                        j1 = g.list_index[at + sk]
+                        x0 = x[j0]
+                        x1 = x[j1]
+                        acc = visit_at(c, d, kind, i, xi, j0, x0, acc)
+                        acc = visit_at(c, d, kind, i, xi, j1, x1, acc)
+                        at += 2 * sk
                 while at < end:
                     acc = visit(c, d, x, kind, i, xi, g.list_index[at], acc)
-                    at += g.list_stride_k
+                    at += sk
                 finish(c, d, i, xi, acc)
 
-    return _pass_kernel(module, f"{spec.name}_list", data_type, one, looped)
+    return _pass_kernel(module, f"{spec.name}_list", data_type, one, looped, LIST_MAX_REGISTERS)
 
 
 def _make_record_kernel(spec, module, looped):
@@ -737,7 +806,7 @@ def _make_record_kernel(spec, module, looped):
                 g.list_count[i] = count
             finish(c, d, i, xi, acc)
 
-    return _pass_kernel(module, f"{spec.name}_record", data_type, one, looped)
+    return _pass_kernel(module, f"{spec.name}_record", data_type, one, looped, RECORD_MAX_REGISTERS)
 
 
 _CACHE = {}
@@ -755,6 +824,8 @@ def neighbor_kernels(grid: str, search: str, looped: bool = False) -> dict:
     if key not in _CACHE:
         module = wp.get_module(f"mpswarp_{grid}_{search}{'_looped' if looped else ''}".replace("-", "_"))
         module.options.update(_MODULE_OPTIONS)
+        if lists and not looped:
+            module.options["fuse_fp"] = LIST_MODULE_FUSE_FP
         kernels = {spec.name: _make_kernel(spec, grid, search, module) for spec in PASSES}
         if search == "particle-loop":
             for spec in PASSES:

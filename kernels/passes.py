@@ -16,6 +16,7 @@ from .common import (
     STATUS_MARGIN_STEP,
     STATUS_STEP,
     Constants,
+    cell_of,
     weight,
 )
 
@@ -31,14 +32,23 @@ def flag_margin(status: wp.array(dtype=wp.int32), particle_id: int, disp2: float
 
 @wp.func
 def flag_drift(c: Constants, status: wp.array(dtype=wp.int32), stale: wp.array(dtype=wp.int32), particle_id: int,
-               disp: wp.vec3):
-    """Check a particle's move since r*, where the step's grid and lists were built: beyond the
-    grid margin it is an error; beyond half the lists' skin, the next step's viscosity pass must
-    read the grid instead of the lists (every writer writes 1: no race to lose)."""
+               x_build: wp.vec3, disp: wp.vec3):
+    """Check a particle's move since r* (x_build), where the step's grid and lists were built:
+    beyond the grid margin it is an error; beyond half the lists' skin, the particles now within
+    re of it may be missing from its list and it from theirs. Those lie in the 3^d cells around
+    its build cell (within re of it, and it within the margin of x_build: within one cell side),
+    so it marks them stale: the next step's viscosity pass reads the grid for the particles in
+    marked cells and the lists for the others. A pair of unmarked particles moved less than the
+    skin in all, and so is listed if within re. Every writer writes 1: no race to lose."""
     disp2 = wp.dot(disp, disp)
     flag_margin(status, particle_id, disp2, c.margin2)
     if disp2 > c.list_drift2:
-        stale[0] = 1
+        k = cell_of(c, x_build)
+        for kz in range(wp.max(k[2] - 1, 0), wp.min(k[2] + 1, c.grid_dims[2] - 1) + 1):
+            for ky in range(wp.max(k[1] - 1, 0), wp.min(k[1] + 1, c.grid_dims[1] - 1) + 1):
+                row = (kz * c.grid_dims[1] + ky) * c.grid_dims[0]
+                for kx in range(wp.max(k[0] - 1, 0), wp.min(k[0] + 1, c.grid_dims[0] - 1) + 1):
+                    stale[row + kx] = 1
 
 
 # --- Step 1: viscosity (seed eq. 7) and the explicit prediction (seed eq. 6) -----------------
@@ -178,7 +188,7 @@ def gradient_finish(c: Constants, d: GradientData, i: int, xi: wp.vec3, acc: wp.
     x_new = xi + du * d.dt
     d.u_out[i] = d.u_star[i] + du
     d.x_out[i] = x_new
-    flag_drift(c, d.status, d.stale, d.ids[i], x_new - xi)  # xi is r*
+    flag_drift(c, d.status, d.stale, d.ids[i], xi, x_new - xi)  # xi is r*
 
 
 # --- Step 6: short-range collision (METHOD.md, step 6) --------------------------------------
@@ -224,7 +234,8 @@ def collision_finish(c: Constants, d: CollisionData, i: int, xi: wp.vec3, acc: w
     x_new = xi + acc * d.dt
     d.u_out[i] = d.u[i] + acc
     d.x_out[i] = x_new
-    flag_drift(c, d.status, d.stale, d.ids[i], x_new - d.x_ref[i])
+    x_ref = d.x_ref[i]
+    flag_drift(c, d.status, d.stale, d.ids[i], x_ref, x_new - x_ref)
 
 
 # --- Neighbour count: a diagnostic, and the test of the neighbour sets ----------------------

@@ -297,6 +297,9 @@ class Model:
         c.list_drift2 = (0.5 * LIST_SKIN * self.l0) ** 2
         c.box_lo = wp.vec3(*self.box_lo)
         c.box_hi = wp.vec3(*self.box_hi)
+        c.grid_origin = wp.vec3(*self.grid_origin)
+        c.grid_inv_cell = 1.0 / self.cell_size
+        c.grid_dims = wp.vec3i(*self.grid_dims)
         return c
 
     def state(self) -> State:

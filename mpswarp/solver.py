@@ -409,7 +409,7 @@ class Solver:
         # Threads per block of the neighbour passes on CUDA (benchmarks/gpu_step.py compares).
         self.block_dim = 256
         g.particle_lanes = 1
-        g.list_stale = wp.ones(1, dtype=wp.int32, device=dev)
+        g.list_stale = wp.ones(model.cell_count, dtype=wp.int32, device=dev)
         self.set_neighbor_list(True if neighbor_list is None else neighbor_list)
         self.set_particle_lanes(1)
         g.static_n = wp.zeros(n if self.split else 1, dtype=float, device=dev)

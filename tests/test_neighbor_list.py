@@ -135,15 +135,37 @@ def test_lists_hold_exactly_the_neighbours_within_the_list_reach(layout, device)
     assert np.mean(beyond_re) > 0.2
 
 
+def stale_cells_expected(sim):
+    """numpy: the cells within one cell (per axis) of the build cell of each particle that moved
+    more than half the lists' skin since the step's r* (the cells whose particles the next
+    viscosity pass must read from the grid)."""
+    m = sim.model
+    x_star = sim.solver.x_star.numpy().astype(np.float64)
+    moved = np.sqrt(((sim.state.particle_x.numpy() - x_star) ** 2).sum(axis=1))
+    dims = np.array(m.grid_dims)
+    want = np.zeros(dims[::-1], bool)  # [z, y, x]
+    for x in x_star[moved > 0.5 * LIST_SKIN * m.l0]:
+        k = np.clip(np.floor((x - m.grid_origin) / m.cell_size).astype(int), 0, dims - 1)
+        lo, hi = np.maximum(k - 1, 0), np.minimum(k + 1, dims - 1) + 1
+        want[lo[2]:hi[2], lo[1]:hi[1], lo[0]:hi[0]] = True
+    return want.ravel()
+
+
 def test_viscosity_reads_the_lists_or_the_grid_bit_for_bit(device):
-    """The viscosity pass reads the last step's lists while no particle moved more than half
-    the skin since their r*, and the grid in a step after one did (``list_stale``); both runs
-    are the grid run's bit for bit. The still start of the dam break moves no particle that
-    far; near_coincident_2d's collisions do."""
+    """The viscosity pass reads the last step's lists for a particle whose cell is not next to
+    one that moved more than half the skin since their r*, and the grid for the others
+    (``list_stale``, marked per cell); both runs are the grid run's bit for bit. The still
+    start of the dam break moves no particle that far; near_coincident_2d's collisions move a
+    few, and only the cells around them are marked (numpy, from r* and the step's positions)."""
     calm, kicked = scene_2d(), mpswarp.resolve_scene("near_coincident_2d")
-    for scene, stale in ((calm, 0), (kicked, 1)):
+    for scene, stale in ((calm, False), (kicked, True)):
         listed = run(scene, device, 1, True)
-        assert listed.solver.neighbor_grid.list_stale.numpy()[0] == stale
+        marked = listed.solver.neighbor_grid.list_stale.numpy() != 0
+        want = stale_cells_expected(listed)
+        assert want.any() == stale
+        np.testing.assert_array_equal(marked, want)
+        if stale:
+            assert want.mean() < 0.9, "a few particles mark the cells around them, not the grid"
         listed.step(5)
         assert_same_run(listed, run(scene, device, 6, False))
 
@@ -162,7 +184,7 @@ def test_a_thin_skin_makes_the_lists_stale_not_wrong(device):
         c.list_reach2, c.list_drift2 = c.list_reach**2, (0.5e-4 * sim.model.l0) ** 2
         sim.step(30)
         runs.append(sim)
-    assert runs[0].solver.neighbor_grid.list_stale.numpy()[0] == 1
+    assert runs[0].solver.neighbor_grid.list_stale.numpy().any()
     assert_same_run(*runs)
 
 

@@ -129,7 +129,7 @@ def test_pressure_gradient(dim, grid, search, gradient, device):
     data = GradientData()
     data.p, data.p_min, data.u_star = pw, pmin, wp.zeros_like(x)
     data.x_out, data.u_out, data.status, data.dt = wp.zeros_like(x), wp.zeros_like(x), solver.status, 1.0
-    data.ids, data.stale = solver.identity, wp.zeros(1, dtype=wp.int32, device=device)
+    data.ids, data.stale = solver.identity, wp.zeros(m.cell_count, dtype=wp.int32, device=device)
     solver.gather("gradient", x, data)
     grad = -data.u_out.numpy()
 
@@ -160,7 +160,7 @@ def test_collision(dim, grid, search, device):
     data = CollisionData()
     data.kind, data.u, data.x_out, data.u_out, data.dt = m.particle_kind, u, wp.zeros_like(x), wp.zeros_like(u), 1.0
     data.x_ref, data.ids, data.status = x, solver.identity, solver.status
-    data.stale = wp.zeros(1, dtype=wp.int32, device=device)
+    data.stale = wp.zeros(m.cell_count, dtype=wp.int32, device=device)
     solver.gather("collision", x, data)
     du = data.u_out.numpy() - vel
 
