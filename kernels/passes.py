@@ -31,6 +31,21 @@ def flag_margin(status: wp.array(dtype=wp.int32), particle_id: int, disp2: float
 
 
 @wp.func
+def mark_stale(c: Constants, stale: wp.array(dtype=wp.int32), x_build: wp.vec3):
+    """Mark the 3^d cells around the build cell of x_build stale: 27 offsets clamped into the
+    grid (in 2D and at the grid's faces some cells twice), in one loop of fixed length. Three
+    loops with bounds from the cell made the CPU's step 17 % slower, fast particle or not
+    (dam_break_2d: 0.95 against 0.81 ms)."""
+    k = cell_of(c, x_build)
+    n = c.grid_dims
+    for t in range(27):
+        kx = wp.clamp(k[0] + t % 3 - 1, 0, n[0] - 1)
+        ky = wp.clamp(k[1] + (t // 3) % 3 - 1, 0, n[1] - 1)
+        kz = wp.clamp(k[2] + t // 9 - 1, 0, n[2] - 1)
+        stale[(kz * n[1] + ky) * n[0] + kx] = 1
+
+
+@wp.func
 def flag_drift(c: Constants, status: wp.array(dtype=wp.int32), stale: wp.array(dtype=wp.int32), particle_id: int,
                x_build: wp.vec3, disp: wp.vec3):
     """Check a particle's move since r* (x_build), where the step's grid and lists were built:
@@ -43,12 +58,7 @@ def flag_drift(c: Constants, status: wp.array(dtype=wp.int32), stale: wp.array(d
     disp2 = wp.dot(disp, disp)
     flag_margin(status, particle_id, disp2, c.margin2)
     if disp2 > c.list_drift2:
-        k = cell_of(c, x_build)
-        for kz in range(wp.max(k[2] - 1, 0), wp.min(k[2] + 1, c.grid_dims[2] - 1) + 1):
-            for ky in range(wp.max(k[1] - 1, 0), wp.min(k[1] + 1, c.grid_dims[1] - 1) + 1):
-                row = (kz * c.grid_dims[1] + ky) * c.grid_dims[0]
-                for kx in range(wp.max(k[0] - 1, 0), wp.min(k[0] + 1, c.grid_dims[0] - 1) + 1):
-                    stale[row + kx] = 1
+        mark_stale(c, stale, x_build)
 
 
 # --- Step 1: viscosity (seed eq. 7) and the explicit prediction (seed eq. 6) -----------------
