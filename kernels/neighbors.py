@@ -208,7 +208,7 @@ def _make_visit_at(spec, check_kind=True):
     acc_type = spec.acc_type
     sources = spec.sources
 
-    @wp.func(inline=True)  # (a call per candidate costs the CPU's passes ~20 %)
+    @wp.func(inline=True)
     def visit_at(
         c: Constants,
         d: data_type,
