@@ -58,6 +58,30 @@ def test_lists_give_the_grid_loops_sums_bit_for_bit(case, device):
     assert_same_run(listed, run(scene, device, 40, False))
 
 
+@pytest.mark.parametrize("case", ["2d", "3d", "near-coincident"])
+def test_the_cuda_form_of_the_list_passes_gives_the_grid_loops_sums_bit_for_bit(case, monkeypatch):
+    """CUDA's form of the passes over the lists (a thread per particle, four entries at a time
+    with their loads first, the module compiled without fused multiply-adds), run here on the CPU
+    device with one particle per task: the run is that of the same module's grid loop bit for bit,
+    so CI covers the unrolled loop (with one of its four visits left out, positions differ by up
+    to 0.02 m in near_coincident_2d)."""
+    import mpswarp.solver
+    from mpswarp.kernels.neighbors import LIST_UNROLL, neighbor_kernels
+
+    assert LIST_UNROLL == 4
+    monkeypatch.setattr(mpswarp.solver, "CPU_PARTICLES_PER_CHUNK", 1)  # a task per particle
+    scene = {"2d": scene_2d, "3d": scene_3d, "ne": lambda: mpswarp.resolve_scene("near_coincident_2d")}[case[:2]]()
+    sims = []
+    for lists in (True, False):
+        sim = mpswarp.Simulation(scene, device="cpu", neighbor_list=lists, workers=1)
+        sim.solver.kernels = neighbor_kernels("dense", "particle-loop", looped=False)
+        sim.solver.invalidate()
+        sim.step(40)
+        sims.append(sim)
+    assert sims[0].solver.neighbor_list
+    assert_same_run(*sims)
+
+
 def list_of(sim, i):
     g = sim.solver.neighbor_grid
     count, index = g.list_count.numpy()[i], g.list_index.numpy()
