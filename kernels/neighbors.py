@@ -66,14 +66,13 @@ GRIDS = ("dense", "hash", "all-pairs")
 SEARCHES = ("particle-loop", "cell-loop")
 
 _MODULE_OPTIONS = {"enable_backward": False, "optimization_level": 3}
-# CUDA: the passes over the lists read this many entries at a time, the indices and positions
-# first, so that their gathers overlap (1: one by one; 2 also works).
+# CUDA: the passes over the lists read this many entries at a time (1, 2 or 4), the indices and
+# positions first, so that their gathers overlap.
 LIST_UNROLL = 4
 # CUDA: the most registers a thread of a pass over the lists, and of the recording pass, may use
 # (None: the compiler's choice, 53-69 and 64). These passes wait on gathers: more resident warps
 # hide more of that than the few values the cap spills to L1 cost. On an NVIDIA H100 at 2.68M
-# particles, the step from rest took 2.32 ms without either, 1.93 with the lists' loads two at a
-# time and both caps at 48 (benchmarks/results/gpu_step_cuda0.md has the current figures).
+# particles, the step from rest took 2.32 ms with neither, 1.91 with both (README, "Figures").
 LIST_MAX_REGISTERS = 48
 RECORD_MAX_REGISTERS = 56
 # The CUDA module of the lists compiles without fused multiply-adds: with them the compiler fuses
