@@ -56,6 +56,7 @@ from .common import (
     MASK_FLUID_WALL,
     MASK_PRESENT,
     Constants,
+    cell_at,
     cell_index,
     cell_of,
     in_mask,
@@ -327,10 +328,7 @@ def fluid_near(g: NeighborGrid, xi: wp.vec3) -> bool:
 def statics_near(g: NeighborGrid, q: wp.vec3) -> bool:
     """Whether a wall or dummy lies in the 3^d cells around q (cell units): the split layout's
     static spans within reach (at most one cell side) of q can hold a particle only then."""
-    cx = wp.clamp(int(wp.floor(q[0])), 0, g.dims[0] - 1)
-    cy = wp.clamp(int(wp.floor(q[1])), 0, g.dims[1] - 1)
-    cz = wp.clamp(int(wp.floor(q[2])), 0, g.dims[2] - 1)
-    return g.static_near[(cz * g.dims[1] + cy) * g.dims[0] + cx] != 0
+    return g.static_near[cell_index(cell_at(q, g.dims), g.dims)] != 0
 
 
 def _make_reach(reach):
@@ -660,7 +658,6 @@ def _make_list_kernel(spec, module, looped):
     process = _make_process(spec, "dense")
     # The next step's viscosity pass still loads the kinds: between steps the checks
     # (Simulation.check) may retire a listed particle that left the box.
-    visit = _make_visit(spec, check_kind=may_be_stale)
     visit_at = _make_visit_at(spec, check_kind=may_be_stale)
     unroll = LIST_UNROLL if not looped else 1
     init = spec.init
@@ -674,14 +671,14 @@ def _make_list_kernel(spec, module, looped):
         d: data_type, i: int,
     ):
         if in_mask(kind[i], targets):
+            xi = x[i]
             count = g.list_count[i]
             if wp.static(may_be_stale):
-                if g.list_stale[cell_index(c, cell_of(c, x[i]))] != 0:
+                if g.list_stale[cell_index(cell_of(c, xi), c.grid_dims)] != 0:
                     count = g.list_capacity + 1  # the grid, for the particles near a fast one
             if count > g.list_capacity:
-                finish(c, d, i, x[i], process(g, x, kind, c, d, i, 0, 1))
+                finish(c, d, i, xi, process(g, x, kind, c, d, i, 0, 1))
             else:
-                xi = x[i]
                 acc = init(c, d, i)
                 at = i * g.list_stride_i
                 sk = g.list_stride_k
@@ -712,7 +709,8 @@ def _make_list_kernel(spec, module, looped):
                         acc = visit_at(c, d, kind, i, xi, j1, x1, acc)
                         at += 2 * sk
                 while at < end:
-                    acc = visit(c, d, x, kind, i, xi, g.list_index[at], acc)
+                    j = g.list_index[at]
+                    acc = visit_at(c, d, kind, i, xi, j, x[j], acc)
                     at += sk
                 finish(c, d, i, xi, acc)
 

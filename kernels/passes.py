@@ -16,6 +16,7 @@ from .common import (
     STATUS_MARGIN_STEP,
     STATUS_STEP,
     Constants,
+    cell_index,
     cell_of,
     weight,
 )
@@ -42,19 +43,20 @@ def mark_stale(c: Constants, stale: wp.array(dtype=wp.int32), x_build: wp.vec3):
         kx = wp.clamp(k[0] + t % 3 - 1, 0, n[0] - 1)
         ky = wp.clamp(k[1] + (t // 3) % 3 - 1, 0, n[1] - 1)
         kz = wp.clamp(k[2] + t // 9 - 1, 0, n[2] - 1)
-        stale[(kz * n[1] + ky) * n[0] + kx] = 1
+        stale[cell_index(wp.vec3i(kx, ky, kz), n)] = 1
 
 
 @wp.func
 def flag_drift(c: Constants, status: wp.array(dtype=wp.int32), stale: wp.array(dtype=wp.int32), particle_id: int,
-               x_build: wp.vec3, disp: wp.vec3):
-    """Check a particle's move since r* (x_build), where the step's grid and lists were built:
+               x_build: wp.vec3, x_new: wp.vec3):
+    """Check a particle's move from r* (x_build), where the step's grid and lists were built:
     beyond the grid margin it is an error; beyond half the lists' skin, the particles now within
     re of it may be missing from its list and it from theirs. Those lie in the 3^d cells around
     its build cell (within re of it, and it within the margin of x_build: within one cell side),
     so it marks them stale: the next step's viscosity pass reads the grid for the particles in
     marked cells and the lists for the others. A pair of unmarked particles moved less than the
     skin in all, and so is listed if within re. Every writer writes 1: no race to lose."""
+    disp = x_new - x_build
     disp2 = wp.dot(disp, disp)
     flag_margin(status, particle_id, disp2, c.margin2)
     if disp2 > c.list_drift2:
@@ -198,7 +200,7 @@ def gradient_finish(c: Constants, d: GradientData, i: int, xi: wp.vec3, acc: wp.
     x_new = xi + du * d.dt
     d.u_out[i] = d.u_star[i] + du
     d.x_out[i] = x_new
-    flag_drift(c, d.status, d.stale, d.ids[i], xi, x_new - xi)  # xi is r*
+    flag_drift(c, d.status, d.stale, d.ids[i], xi, x_new)  # xi is r*
 
 
 # --- Step 6: short-range collision (METHOD.md, step 6) --------------------------------------
@@ -244,8 +246,7 @@ def collision_finish(c: Constants, d: CollisionData, i: int, xi: wp.vec3, acc: w
     x_new = xi + acc * d.dt
     d.u_out[i] = d.u[i] + acc
     d.x_out[i] = x_new
-    x_ref = d.x_ref[i]
-    flag_drift(c, d.status, d.stale, d.ids[i], x_ref, x_new - x_ref)
+    flag_drift(c, d.status, d.stale, d.ids[i], d.x_ref[i], x_new)
 
 
 # --- Neighbour count: a diagnostic, and the test of the neighbour sets ----------------------
