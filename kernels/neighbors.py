@@ -76,9 +76,14 @@ LIST_UNROLL = 4
 # particles, the step from rest took 2.32 ms with neither, 1.91 with both (README, "Figures").
 LIST_MAX_REGISTERS = 48
 RECORD_MAX_REGISTERS = 56
+# (The recording pass keeps a loop per row. One loop over all of a particle's spans, each opened
+# when the last was read, needs fewer registers, 72 uncapped against 87, but made the step from
+# rest at 2.68M particles 2.78 against 2.03 ms on an NVIDIA H100, and dam_break_2d's 1.05 against
+# 0.81 ms on the CPU.)
 # The CUDA module of the lists compiles without fused multiply-adds: with them the compiler fuses
 # the unrolled loop's arithmetic otherwise than the grid loop's, and the lists' sums would differ
-# from the grid's in the last bit (tests/test_neighbor_list.py holds them to bit for bit).
+# from the grid's in the last bit (tests/test_neighbor_list.py holds them to bit for bit). That
+# costs 1-2 % (NVIDIA H100, 2.68M particles: 2.03 against 1.99 ms per step from rest).
 LIST_MODULE_FUSE_FP = False
 # The kinds the neighbour lists hold: those every pass that reads them sums over (density, which
 # records them, also sums the dummies, from the grid).
@@ -309,7 +314,10 @@ def fluid_near(g: NeighborGrid, xi: wp.vec3) -> bool:
     """Whether a cell of the 3^d around xi held a fluid particle at the build.
 
     The gradient reads a wall's pressure from fluid particles within re of it at r*, where the grid
-    is built, so within one cell side (re + 0.2 l0), so from these cells only.
+    is built, so within one cell side (re + 0.2 l0), so from these cells only. Three loops that
+    return at the first such cell: mark_stale's form (one loop of 27 clamped offsets) made the
+    CPU's step slower here, dam_break_2d 0.87 against 0.82 ms and dam_break_3d 27.1 against 25.2
+    ms (2-core AMD EPYC), since most walls near the fluid find it in their first cells.
     """
     q = (xi - g.origin) * g.inv_cell
     cx = int(wp.floor(q[0]))
@@ -736,29 +744,38 @@ def _make_record_kernel(spec, module, looped):
     every_kind = int(sources) == int(MASK_PRESENT)
 
     @wp.func
+    def record_at(
+        g: NeighborGrid, c: Constants, d: data_type, x: wp.array[wp.vec3], kind: wp.array[wp.int32],
+        i: int, xi: wp.vec3, listed: bool, all_listable: bool, base: int, j: int, acc: float,
+        count: int,
+    ):
+        # all_listable: j is from a span of fluid only (the split layout's fluid span), no kind to load
+        if j != i:
+            xij = x[j] - xi
+            r2 = wp.dot(xij, xij)
+            if r2 < c.list_reach2:
+                source = True
+                if wp.static(not every_kind):
+                    source = in_mask(kind[j], sources)
+                if source:
+                    if listed:
+                        if all_listable or in_mask(kind[j], LIST_KINDS):
+                            if count < g.list_capacity:
+                                g.list_index[base + count * g.list_stride_k] = j
+                            count += 1
+                    if r2 < c.re2 and r2 > c.coincident2:  # visit's test, then visit's pair
+                        acc = pair(c, d, i, j, xij, r2, acc)
+        return acc, count
+
+    @wp.func
     def record_span(
         g: NeighborGrid, c: Constants, d: data_type, x: wp.array[wp.vec3], kind: wp.array[wp.int32],
         i: int, xi: wp.vec3, listed: bool, all_listable: bool, base: int, span: wp.vec2i, acc: float,
         count: int,
     ):
-        # all_listable: the span holds fluid only (the split layout's fluid span), no kind to load
         j = span[0]
         while j < span[1]:  # (a range() loop also tests its step's sign every iteration)
-            if j != i:
-                xij = x[j] - xi
-                r2 = wp.dot(xij, xij)
-                if r2 < c.list_reach2:
-                    source = True
-                    if wp.static(not every_kind):
-                        source = in_mask(kind[j], sources)
-                    if source:
-                        if listed:
-                            if all_listable or in_mask(kind[j], LIST_KINDS):
-                                if count < g.list_capacity:
-                                    g.list_index[base + count * g.list_stride_k] = j
-                                count += 1
-                        if r2 < c.re2 and r2 > c.coincident2:  # visit's test, then visit's pair
-                            acc = pair(c, d, i, j, xij, r2, acc)
+            acc, count = record_at(g, c, d, x, kind, i, xi, listed, all_listable, base, j, acc, count)
             j += 1
         return acc, count
 

@@ -202,10 +202,10 @@ class Simulation:
             i = int(s[STATUS_MARGIN_PARTICLE])
             x = self._by_id(self.state.particle_x)[i, : self.model.dimension]
             raise SimulationError(
-                f"step {s[STATUS_MARGIN_STEP]}: {s[STATUS_MARGIN_COUNT]} of {self.particle_count:,} particles "
-                f"moved more than the grid margin 0.2 l0 = {0.2 * self.model.l0:.4g} m in one step's prediction "
-                f"or correction "
-                f"(first: particle {i} near {_fmt(x)} m); lower numerics.courant_velocity or time_step")
+                f"step {s[STATUS_MARGIN_STEP]}: a particle moved more than the grid margin 0.2 l0 = "
+                f"{0.2 * self.model.l0:.4g} m in one step's prediction or correction (first: particle {i} near "
+                f"{_fmt(x)} m; {s[STATUS_MARGIN_COUNT]:,} such moves since the last check, of "
+                f"{self.particle_count:,} particles); lower numerics.courant_velocity or time_step")
         if s[STATUS_ESCAPED_COUNT]:
             i = int(s[STATUS_ESCAPED_PARTICLE])
             if self.scene.numerics.escaped == "error":

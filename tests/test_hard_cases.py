@@ -279,11 +279,12 @@ def test_velocity_courant_is_refused_or_adapted():
 
 
 def test_breaking_the_courant_limit_really_diverges(device, monkeypatch):
-    """The limit is not arbitrary: with the check lifted, c dt / l0 = 1.5 diverges within 300 steps
-    (the margin check stops it), where c dt / l0 = 0.95 ran to the end above."""
+    """The limit is not arbitrary: with the check lifted, c dt / l0 = 1.5 diverges within 1,000
+    steps (the margin check stops it: after 262 steps on the CPU, 267 or 306 on an NVIDIA H100 with
+    and without fused multiply-adds), where c dt / l0 = 0.95 ran to the end above."""
     monkeypatch.setattr(scene_module, "SOUND_COURANT_LIMIT", 100.0)
     sim = mpswarp.Simulation(load("courant_broken_2d", on_courant_violation="error"), device=device)
     assert sim.model.sound_speed * sim.dt / sim.model.l0 == pytest.approx(1.5)
     with pytest.raises(mpswarp.SimulationError):
-        for _ in range(30):
+        for _ in range(100):
             sim.step(10)

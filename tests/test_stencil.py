@@ -241,7 +241,7 @@ def test_replayed_cpu_steps_merge_the_threads_flags():
         sim.step(1, check=False)
         counts = [int(status.numpy()[STATUS_MARGIN_COUNT]) for status in sim.solver.worker_status]
         assert len(counts) == workers and sum(counts) > 0
-        with pytest.raises(SimulationError, match=rf"step 2: {sum(counts)} of .* margin") as err:
+        with pytest.raises(SimulationError, match=rf"step 2: .* margin .*; {sum(counts):,} such moves since the last check") as err:
             sim.check()
         reports.append(str(err.value))
     assert reports[1] == reports[0]
