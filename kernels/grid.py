@@ -13,6 +13,7 @@ from .common import (
     STATUS_NAN_STEP,
     STATUS_STEP,
     Constants,
+    cell_index,
 )
 from .neighbors import NeighborGrid
 from .team import Team, team_done, team_next
@@ -86,7 +87,7 @@ def bin_particles(
                     cy = wp.clamp(int(wp.floor(q[1])), 0, g.dims[1] - 1)
                     cz = wp.clamp(int(wp.floor(q[2])), 0, g.dims[2] - 1)
                     # every writer writes 1: no race to lose
-                    g.cell_fluid[(cz * g.dims[1] + cy) * g.dims[0] + bx // g.x_bins] = 1
+                    g.cell_fluid[cell_index(wp.vec3i(bx // g.x_bins, cy, cz), g.dims)] = 1
             cell_key[i] = key
             sorted_index[i] = i
             i += 1
