@@ -58,6 +58,8 @@ class Constants:
     lambda0: float
     coincident2: float
     r_cap: float  # w and the gradient's w / r^2 are taken at max(r, r_cap) [m]; 0: exact
+    r_cap2: float  # r_cap^2 [m^2]
+    inv_r_cap: float  # 1 / r_cap [1/m] (float32's largest for r_cap = 0)
     rho: float
     inv_rho: float
     pressure_coeff: float  # c^2 rho / n0 [Pa]
@@ -87,6 +89,56 @@ def weight(r: float, re: float) -> float:
     if r >= re:
         return 0.0
     return re / r - 1.0
+
+
+@wp.func_native("""
+#if defined(__CUDA_ARCH__)
+return true;
+#else
+return false;
+#endif
+""")
+def on_cuda() -> bool:
+    """True in code compiled for a CUDA device, False on the CPU: a constant that each compiler
+    folds, for the few places where the two devices take different arithmetic."""
+    ...
+
+
+@wp.func_native("""
+#if defined(__CUDA_ARCH__)
+return rsqrtf(x);
+#else
+return 1.0f / sqrtf(x);
+#endif
+""")
+def rsqrt_approx(x: float) -> float:
+    """1 / sqrt(x): on CUDA the hardware's reciprocal square root (rsqrtf, within 2 ulp; one
+    instruction where sqrt and a division take two multi-instruction IEEE sequences)."""
+    ...
+
+
+@wp.func
+def pair_weight(re: float, r_cap: float, r_cap2: float, r2: float) -> float:
+    """w(max(r, r_cap)) of a pair within re (r^2 < re^2), from r^2. The CPU takes weight()'s exact
+    arithmetic; CUDA re / r as re rsqrt(r^2), to float32 rounding the same (never below 0)."""
+    if on_cuda():
+        return wp.max(re * rsqrt_approx(wp.max(r2, r_cap2)) - 1.0, 0.0)
+    return weight(wp.max(wp.sqrt(r2), r_cap), re)
+
+
+@wp.func_native("""
+#if defined(__CUDA_ARCH__)
+const float* p = (const float*)(x.data) + 3 * (long long)j;
+return wp::vec3(__ldg(p), __ldg(p + 1), __ldg(p + 2));
+#else
+return x.data[j];
+#endif
+""")
+def load_position(x: wp.array[wp.vec3], j: int) -> wp.vec3:
+    """x[j] of a contiguous array (every array the solver allocates) that the kernel only reads,
+    0 <= j < len(x): on CUDA through the read-only data cache (__ldg), and without the bounds
+    arithmetic of x[j] (negative indices, a run-time stride). Hot loops load candidates so."""
+    ...
 
 
 @wp.func

@@ -22,14 +22,21 @@ within re + the margin (one cell side). With the neighbour lists (dense grid, pa
 density pass lists each fluid particle's fluid and wall neighbours within re + LIST_SKIN l0, and
 every other pass reads the lists (``_make_list_kernel`` says why they hold each pass's pairs).
 
-With the split layout (``NeighborGrid.split``, the CPU's default) the step's dense grid keeps the
+With the split layout (``NeighborGrid.split``: the CPU's default, and CUDA's from
+``solver.CUDA_SPLIT_MIN_PARTICLES`` on) the step's dense grid keeps the
 walls and dummies, which never move, in fixed slots after the fluid's, in cell order from the
 model on, with bin starts of their own built once; each step bins, sorts and gathers only the
 fluid. A row is read as its fluid span, then its static span, and the static span is clipped at
 re (padded) even where the fluid's needs the margin, since its particles never drift; a
 particle with no static particle in its 3^d cells reads no static span. A wall's number density
 from the other walls and the dummies is summed once; the step adds the fluid's part. Without it
-(CUDA's default) every particle is sorted each step and a row is one span.
+(CUDA below that size) every particle is sorted each step and a row is one span.
+
+Arithmetic and loads of the hot loops (``kernels/common.py``): on CUDA a pair's re / r and the
+gradient's w / r^2 come from one hardware reciprocal square root (``pair_weight``,
+``rsqrt_approx``) and candidate positions are read through the read-only data cache without
+x[j]'s bounds arithmetic (``load_position``); the CPU keeps the exact IEEE forms, bit for bit
+those of the plain expressions.
 
 Loop orders: ``particle-loop`` (the textbook's: one thread per particle, which finds its cube and
 loops over the neighbouring cubes) and ``cell-loop`` (the seed's proposal: for each cube, for each
@@ -60,6 +67,7 @@ from .common import (
     cell_index,
     cell_of,
     in_mask,
+    load_position,
 )
 from .team import Team, team_done, team_next
 
@@ -85,6 +93,8 @@ RECORD_MAX_REGISTERS = 56
 # from the grid's in the last bit (tests/test_neighbor_list.py holds them to bit for bit). That
 # costs 1-2 % (NVIDIA H100, 2.68M particles: 2.03 against 1.99 ms per step from rest).
 LIST_MODULE_FUSE_FP = False
+# CUDA: the recording pass looks up each row's spans while it reads the row before.
+RECORD_PREFETCH = True
 # The kinds the neighbour lists hold: those every pass that reads them sums over (density, which
 # records them, also sums the dummies, from the grid).
 LIST_KINDS = MASK_FLUID_WALL
@@ -256,7 +266,7 @@ def _make_visit(spec, check_kind=True):
         j: int,
         acc: acc_type,
     ) -> acc_type:
-        return visit_at(c, d, kind, i, xi, j, x[j], acc)
+        return visit_at(c, d, kind, i, xi, j, load_position(x, j), acc)
 
     return visit
 
@@ -698,10 +708,10 @@ def _make_list_kernel(spec, module, looped):
                         j1 = g.list_index[at + sk]
                         j2 = g.list_index[at + 2 * sk]
                         j3 = g.list_index[at + 3 * sk]
-                        x0 = x[j0]
-                        x1 = x[j1]
-                        x2 = x[j2]
-                        x3 = x[j3]
+                        x0 = load_position(x, j0)
+                        x1 = load_position(x, j1)
+                        x2 = load_position(x, j2)
+                        x3 = load_position(x, j3)
                         acc = visit_at(c, d, kind, i, xi, j0, x0, acc)
                         acc = visit_at(c, d, kind, i, xi, j1, x1, acc)
                         acc = visit_at(c, d, kind, i, xi, j2, x2, acc)
@@ -711,14 +721,14 @@ def _make_list_kernel(spec, module, looped):
                     while at + sk < end:
                         j0 = g.list_index[at]
                         j1 = g.list_index[at + sk]
-                        x0 = x[j0]
-                        x1 = x[j1]
+                        x0 = load_position(x, j0)
+                        x1 = load_position(x, j1)
                         acc = visit_at(c, d, kind, i, xi, j0, x0, acc)
                         acc = visit_at(c, d, kind, i, xi, j1, x1, acc)
                         at += 2 * sk
                 while at < end:
                     j = g.list_index[at]
-                    acc = visit_at(c, d, kind, i, xi, j, x[j], acc)
+                    acc = visit_at(c, d, kind, i, xi, j, load_position(x, j), acc)
                     at += sk
                 finish(c, d, i, xi, acc)
 
@@ -740,6 +750,7 @@ def _make_record_kernel(spec, module, looped):
     pair, init, finish = spec.pair, spec.init, spec.finish
     targets, sources = spec.targets, spec.sources
     data_type = spec.data_type
+    prefetch = RECORD_PREFETCH and not looped
     # The grid's spans hold no retired particle (binned past the last bin): every j is present.
     every_kind = int(sources) == int(MASK_PRESENT)
 
@@ -751,7 +762,7 @@ def _make_record_kernel(spec, module, looped):
     ):
         # all_listable: j is from a span of fluid only (the split layout's fluid span), no kind to load
         if j != i:
-            xij = x[j] - xi
+            xij = load_position(x, j) - xi
             r2 = wp.dot(xij, xij)
             if r2 < c.list_reach2:
                 source = True
@@ -808,14 +819,46 @@ def _make_record_kernel(spec, module, looped):
             base = i * g.list_stride_i
             count = int(0)
             fluid_span = g.split != 0  # the split layout's first span holds the fluid only
-            for kz in range(rows[2], rows[3] + 1):
-                for ky in range(rows[0], rows[1] + 1):
+            if wp.static(prefetch):
+                # The rows in the same order, each row's spans looked up while the row before is
+                # read: the bin-start loads of the next row overlap this row's candidates.
+                ky = rows[0]
+                kz = rows[2]
+                more = ky <= rows[1] and kz <= rows[3]
+                span0 = wp.vec2i(0, 0)
+                span1 = wp.vec2i(0, 0)
+                if more:
                     bins = row_bins(g, q, rc, ky, kz)
-                    acc, count = record_span(g, c, d, x, kind, i, xi, listed, fluid_span, base,
-                                             part_span(g, 0, bins), acc, count)
+                    span0 = part_span(g, 0, bins)
                     if parts > 1:
-                        acc, count = record_span(g, c, d, x, kind, i, xi, listed, False, base,
-                                                 part_span(g, 1, bins), acc, count)
+                        span1 = part_span(g, 1, bins)
+                while more:
+                    this0 = span0
+                    this1 = span1
+                    ky += 1
+                    if ky > rows[1]:
+                        ky = rows[0]
+                        kz += 1
+                    more = kz <= rows[3]
+                    if more:
+                        bins = row_bins(g, q, rc, ky, kz)
+                        span0 = part_span(g, 0, bins)
+                        if parts > 1:
+                            span1 = part_span(g, 1, bins)
+                    acc, count = record_span(g, c, d, x, kind, i, xi, listed, fluid_span, base, this0,
+                                             acc, count)
+                    if parts > 1:
+                        acc, count = record_span(g, c, d, x, kind, i, xi, listed, False, base, this1,
+                                                 acc, count)
+            else:
+                for kz in range(rows[2], rows[3] + 1):
+                    for ky in range(rows[0], rows[1] + 1):
+                        bins = row_bins(g, q, rc, ky, kz)
+                        acc, count = record_span(g, c, d, x, kind, i, xi, listed, fluid_span, base,
+                                                 part_span(g, 0, bins), acc, count)
+                        if parts > 1:
+                            acc, count = record_span(g, c, d, x, kind, i, xi, listed, False, base,
+                                                     part_span(g, 1, bins), acc, count)
             if listed:
                 g.list_count[i] = count
             finish(c, d, i, xi, acc)

@@ -18,7 +18,9 @@ from .common import (
     Constants,
     cell_index,
     cell_of,
-    weight,
+    on_cuda,
+    pair_weight,
+    rsqrt_approx,
 )
 
 
@@ -97,7 +99,7 @@ def viscosity_init(c: Constants, d: PredictData, i: int) -> wp.vec3:
 def viscosity_pair(
     c: Constants, d: PredictData, i: int, j: int, xij: wp.vec3, r2: float, acc: wp.vec3
 ) -> wp.vec3:
-    return acc + (d.u[j] - d.u[i]) * weight(wp.max(wp.sqrt(r2), c.r_cap), c.re)
+    return acc + (d.u[j] - d.u[i]) * pair_weight(c.re, c.r_cap, c.r_cap2, r2)
 
 
 @wp.func
@@ -123,7 +125,7 @@ def density_init(c: Constants, d: DensityData, i: int) -> float:
 def density_pair(
     c: Constants, d: DensityData, i: int, j: int, xij: wp.vec3, r2: float, acc: float
 ) -> float:
-    return acc + weight(wp.max(wp.sqrt(r2), c.r_cap), c.re)
+    return acc + pair_weight(c.re, c.r_cap, c.r_cap2, r2)
 
 
 @wp.func
@@ -188,7 +190,11 @@ def gradient_pair(
     else:
         dp = d.p[j] - d.p_min[i]
     # Near-coincident pairs: w / r^2 -> w(r_cap) / (r r_cap) keeps the push bounded as r -> 0.
-    # w(r_w) / (r r_w) = (re - r_w) / (r r_w^2), one division (r_w < re: the pair is within re).
+    if on_cuda():  # w(r_w) / (r r_w) = (re / r_w - 1) / (r_w r): one reciprocal square root
+        inv_r = rsqrt_approx(r2)
+        inv_rw = wp.min(inv_r, c.inv_r_cap)
+        return acc + xij * (dp * (c.re * inv_rw - 1.0) * inv_rw * inv_r)
+    # the CPU: (re - r_w) / (r r_w^2), one division (r_w < re: the pair is within re)
     r = wp.sqrt(r2)
     r_w = wp.max(r, c.r_cap)
     return acc + xij * (dp * (c.re - r_w) / (r * r_w * r_w))

@@ -278,6 +278,8 @@ class Model:
         c.lambda0 = self.lambda0
         c.coincident2 = (COINCIDENT_FRACTION * self.l0) ** 2
         c.r_cap = s.numerics.weight_cap_over_l0 * self.l0
+        c.r_cap2 = c.r_cap * c.r_cap
+        c.inv_r_cap = 1.0 / c.r_cap if c.r_cap > 0.0 else float(np.finfo(np.float32).max)
         c.rho = p.density
         c.inv_rho = 1.0 / p.density
         c.pressure_coeff = self.sound_speed**2 * p.density / self.n0

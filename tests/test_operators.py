@@ -6,12 +6,15 @@ Written in numpy from the equations, sharing no code with the kernels.
 """
 
 
+import dataclasses
+
 import numpy as np
 import pytest
 import warp as wp
 
 import mpswarp
-from mpswarp.kernels.passes import CollisionData, DensityData, GradientData, PminData, PredictData
+from mpswarp.kernels.common import Constants, pair_weight
+from mpswarp.kernels.passes import CollisionData, DensityData, GradientData, PminData, PredictData, gradient_pair
 from mpswarp.particles import DUMMY, FLUID, WALL, Particles
 
 # "dense:rows2": the dense grid sorted by half-cell rows across y and z (CUDA's default, here on
@@ -192,3 +195,38 @@ def test_cell_loop_lane_groups(lanes, device):
     target = np.isin(kinds, [FLUID, WALL])
     np.testing.assert_allclose(n.numpy()[target], w.sum(1)[target], rtol=2e-5, atol=1e-5)
     assert np.all(n.numpy()[~target] == -1.0)
+
+
+@wp.kernel
+def _pair_terms(c: Constants, d: GradientData, r: wp.array(dtype=float), w: wp.array(dtype=float),
+                grad: wp.array(dtype=float)):
+    k = wp.tid()
+    xij = wp.vec3(r[k], 0.0, 0.0)
+    r2 = wp.dot(xij, xij)
+    w[k] = pair_weight(c.re, c.r_cap, c.r_cap2, r2)
+    grad[k] = gradient_pair(c, d, 0, 1, xij, r2, wp.vec3(0.0))[0]  # P_i + P_j = 1
+
+
+@pytest.mark.parametrize("cap", [0.8, 0.0])
+def test_pair_weight_and_gradient_factor(cap, device):
+    """A pair's w(max(r, r_cap)) and the gradient's w / (r max(r, r_cap)) r_ij, across (0, re): the
+    float64 formula, to float32 rounding (on CUDA through the hardware reciprocal square root)."""
+    scene = mpswarp.resolve_scene("dam_break_2d")
+    scene = dataclasses.replace(scene, numerics=dataclasses.replace(scene.numerics, weight_cap_over_l0=cap))
+    m = mpswarp.Model(scene, device=device)
+    re, r_cap = float(m.constants.re), float(m.constants.r_cap)
+    r = np.linspace(0.05, 0.999, 400) * re
+    d = GradientData()
+    d.p = wp.array([0.5, 0.5], dtype=float, device=device)
+    d.p_min = d.p
+    rw, ww, gw = (wp.array(r.astype(np.float32), dtype=float, device=device),
+                  wp.zeros(len(r), dtype=float, device=device), wp.zeros(len(r), dtype=float, device=device))
+    wp.launch(_pair_terms, dim=len(r), inputs=[m.constants, d, rw, ww, gw], device=device)
+    r32 = r.astype(np.float32).astype(np.float64)
+    r_w = np.maximum(r32, r_cap)
+    w_ref = re / r_w - 1.0
+    g_ref = w_ref / (r32 * r_w) * r32
+    w, g = ww.numpy(), gw.numpy()
+    assert np.all(w >= 0.0)
+    np.testing.assert_allclose(w, w_ref, rtol=0, atol=1e-6 * (re / r_w).max())
+    np.testing.assert_allclose(g, g_ref, rtol=2e-6, atol=1e-6 * np.abs(g_ref).max())
