@@ -87,14 +87,15 @@ RECORD_MAX_REGISTERS = 56
 # (The recording pass keeps a loop per row. One loop over all of a particle's spans, each opened
 # when the last was read, needs fewer registers, 72 uncapped against 87, but made the step from
 # rest at 2.68M particles 2.78 against 2.03 ms on an NVIDIA H100, and dam_break_2d's 1.05 against
-# 0.81 ms on the CPU.)
+# 0.81 ms on the CPU. Looking up each row's spans while the row before is read, so that their
+# bin-start loads overlap its candidates, made it slower too: 1.78 against 1.70 ms from rest and
+# 2.92 against 2.71 ms in mid-flow at 2.68M, 0.433 against 0.405 ms at 478k, NVIDIA H100; it
+# spills more, 128 against 88 bytes at the cap of 56, and a cap of 64 did not help: 1.79 ms.)
 # The CUDA module of the lists compiles without fused multiply-adds: with them the compiler fuses
 # the unrolled loop's arithmetic otherwise than the grid loop's, and the lists' sums would differ
 # from the grid's in the last bit (tests/test_neighbor_list.py holds them to bit for bit). That
 # costs 1-2 % (NVIDIA H100, 2.68M particles: 2.03 against 1.99 ms per step from rest).
 LIST_MODULE_FUSE_FP = False
-# CUDA: the recording pass looks up each row's spans while it reads the row before.
-RECORD_PREFETCH = True
 # The kinds the neighbour lists hold: those every pass that reads them sums over (density, which
 # records them, also sums the dummies, from the grid).
 LIST_KINDS = MASK_FLUID_WALL
@@ -750,7 +751,6 @@ def _make_record_kernel(spec, module, looped):
     pair, init, finish = spec.pair, spec.init, spec.finish
     targets, sources = spec.targets, spec.sources
     data_type = spec.data_type
-    prefetch = RECORD_PREFETCH and not looped
     # The grid's spans hold no retired particle (binned past the last bin): every j is present.
     every_kind = int(sources) == int(MASK_PRESENT)
 
@@ -819,46 +819,14 @@ def _make_record_kernel(spec, module, looped):
             base = i * g.list_stride_i
             count = int(0)
             fluid_span = g.split != 0  # the split layout's first span holds the fluid only
-            if wp.static(prefetch):
-                # The rows in the same order, each row's spans looked up while the row before is
-                # read: the bin-start loads of the next row overlap this row's candidates.
-                ky = rows[0]
-                kz = rows[2]
-                more = ky <= rows[1] and kz <= rows[3]
-                span0 = wp.vec2i(0, 0)
-                span1 = wp.vec2i(0, 0)
-                if more:
+            for kz in range(rows[2], rows[3] + 1):
+                for ky in range(rows[0], rows[1] + 1):
                     bins = row_bins(g, q, rc, ky, kz)
-                    span0 = part_span(g, 0, bins)
+                    acc, count = record_span(g, c, d, x, kind, i, xi, listed, fluid_span, base,
+                                             part_span(g, 0, bins), acc, count)
                     if parts > 1:
-                        span1 = part_span(g, 1, bins)
-                while more:
-                    this0 = span0
-                    this1 = span1
-                    ky += 1
-                    if ky > rows[1]:
-                        ky = rows[0]
-                        kz += 1
-                    more = kz <= rows[3]
-                    if more:
-                        bins = row_bins(g, q, rc, ky, kz)
-                        span0 = part_span(g, 0, bins)
-                        if parts > 1:
-                            span1 = part_span(g, 1, bins)
-                    acc, count = record_span(g, c, d, x, kind, i, xi, listed, fluid_span, base, this0,
-                                             acc, count)
-                    if parts > 1:
-                        acc, count = record_span(g, c, d, x, kind, i, xi, listed, False, base, this1,
-                                                 acc, count)
-            else:
-                for kz in range(rows[2], rows[3] + 1):
-                    for ky in range(rows[0], rows[1] + 1):
-                        bins = row_bins(g, q, rc, ky, kz)
-                        acc, count = record_span(g, c, d, x, kind, i, xi, listed, fluid_span, base,
-                                                 part_span(g, 0, bins), acc, count)
-                        if parts > 1:
-                            acc, count = record_span(g, c, d, x, kind, i, xi, listed, False, base,
-                                                     part_span(g, 1, bins), acc, count)
+                        acc, count = record_span(g, c, d, x, kind, i, xi, listed, False, base,
+                                                 part_span(g, 1, bins), acc, count)
             if listed:
                 g.list_count[i] = count
             finish(c, d, i, xi, acc)
