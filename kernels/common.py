@@ -118,12 +118,12 @@ def rsqrt_approx(x: float) -> float:
 
 
 @wp.func
-def pair_weight(re: float, r_cap: float, r_cap2: float, r2: float) -> float:
+def pair_weight(c: Constants, r2: float) -> float:
     """w(max(r, r_cap)) of a pair within re (r^2 < re^2), from r^2. The CPU takes weight()'s exact
     arithmetic; CUDA re / r as re rsqrt(r^2), to float32 rounding the same (never below 0)."""
     if on_cuda():
-        return wp.max(re * rsqrt_approx(wp.max(r2, r_cap2)) - 1.0, 0.0)
-    return weight(wp.max(wp.sqrt(r2), r_cap), re)
+        return wp.max(c.re * rsqrt_approx(wp.max(r2, c.r_cap2)) - 1.0, 0.0)
+    return weight(wp.max(wp.sqrt(r2), c.r_cap), c.re)
 
 
 @wp.func_native("""

@@ -13,6 +13,7 @@ from .common import (
     STATUS_NAN_STEP,
     STATUS_STEP,
     Constants,
+    cell_at,
     cell_index,
 )
 from .neighbors import NeighborGrid
@@ -83,11 +84,8 @@ def bin_particles(
                 ry = wp.clamp(int(wp.floor(q[1] * g.row_scale[0])), 0, g.row_dims[0] - 1)
                 rz = wp.clamp(int(wp.floor(q[2] * g.row_scale[1])), 0, g.row_dims[1] - 1)
                 key = (rz * g.row_dims[0] + ry) * bins_x + bx
-                if k == FLUID and g.wall_skip != 0:
-                    cy = wp.clamp(int(wp.floor(q[1])), 0, g.dims[1] - 1)
-                    cz = wp.clamp(int(wp.floor(q[2])), 0, g.dims[2] - 1)
-                    # every writer writes 1: no race to lose
-                    g.cell_fluid[cell_index(wp.vec3i(bx // g.x_bins, cy, cz), g.dims)] = 1
+                if k == FLUID and g.wall_skip != 0:  # every writer writes 1: no race to lose
+                    g.cell_fluid[cell_index(cell_at(q, g.dims), g.dims)] = 1
             cell_key[i] = key
             sorted_index[i] = i
             i += 1

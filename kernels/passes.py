@@ -99,7 +99,7 @@ def viscosity_init(c: Constants, d: PredictData, i: int) -> wp.vec3:
 def viscosity_pair(
     c: Constants, d: PredictData, i: int, j: int, xij: wp.vec3, r2: float, acc: wp.vec3
 ) -> wp.vec3:
-    return acc + (d.u[j] - d.u[i]) * pair_weight(c.re, c.r_cap, c.r_cap2, r2)
+    return acc + (d.u[j] - d.u[i]) * pair_weight(c, r2)
 
 
 @wp.func
@@ -125,7 +125,7 @@ def density_init(c: Constants, d: DensityData, i: int) -> float:
 def density_pair(
     c: Constants, d: DensityData, i: int, j: int, xij: wp.vec3, r2: float, acc: float
 ) -> float:
-    return acc + pair_weight(c.re, c.r_cap, c.r_cap2, r2)
+    return acc + pair_weight(c, r2)
 
 
 @wp.func

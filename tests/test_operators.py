@@ -203,7 +203,7 @@ def _pair_terms(c: Constants, d: GradientData, r: wp.array(dtype=float), w: wp.a
     k = wp.tid()
     xij = wp.vec3(r[k], 0.0, 0.0)
     r2 = wp.dot(xij, xij)
-    w[k] = pair_weight(c.re, c.r_cap, c.r_cap2, r2)
+    w[k] = pair_weight(c, r2)
     grad[k] = gradient_pair(c, d, 0, 1, xij, r2, wp.vec3(0.0))[0]  # P_i + P_j = 1
 
 
