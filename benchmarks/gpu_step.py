@@ -5,10 +5,12 @@
   passes after it, whole step (grid build included) captured in a CUDA graph and replayed,
   flags read once per frame, and from a million particles on the split layout (walls and
   dummies in fixed slots, only the fluid sorted); also with the other row split across y and z
-  (whole or half cells), 8 slabs per cell, the other list layout, 128 threads per block, the
-  other layout (the split one below a million particles, every particle sorted above), without
-  the lists (every pass reads the grid) and with whole cubes (x_bins = 1, the seed's stencil, no
-  lists); from rest, and production, the other layout, no lists and baseline again in mid-flow;
+  (whole or half cells), 8 slabs per cell, the other list layout, 128 threads per block, without
+  the padded copies of the positions (three loads a candidate instead of one), the other layout
+  (the split one below a million particles, every particle sorted above), without the lists
+  (every pass reads the grid) and with whole cubes (x_bins = 1, the seed's stencil, no lists);
+  from rest, and production, no padded copies, the other layout, no lists and baseline again in
+  mid-flow;
 - baseline: wp.HashGrid queries in original particle order, one thread per particle, kernels
   launched one by one (no graph).
 
@@ -132,6 +134,8 @@ def main():
                                       "split layout (only the fluid sorted each step)"),
                     dict(split_layout=not split), None)
     no_lists = ("production without lists (every pass reads the grid)", dict(neighbor_list=False), None)
+    plain = ("production without the padded copies (three loads a candidate)", {},
+             lambda sim: sim.solver.set_padded_copies(False))
     baseline = ("baseline (hash, no graph)", dict(grid="hash", use_graph=False), None)
     variants = [
         production,
@@ -139,6 +143,7 @@ def main():
         ("production, 8 slabs per cell (x_bins = 8)", dict(x_bins=8), None),
         ("production, lists particle-major", {}, lambda sim: sim.set_neighbor_list(True, "particle-major")),
         ("production, 128 threads per block", {}, lambda sim: setattr(sim.solver, "block_dim", 128)),
+        plain,
         other_layout,
         no_lists,
         (f"without lists, {other_split} rows per cell", dict(row_split=other_split, neighbor_list=False), None),
@@ -161,7 +166,7 @@ def main():
     lines += [f"| {label} | {t * 1e3:.3f} | {n_fluid / t:.3g} | {t_base / t:.2f} | {abs(x - x_prod).max():.2e} |"
               for label, t, x in rows]
     lines += ["", f"Positions after the same steps ({3 + 5 * args.steps}); 0 is bit for bit (neighbour lists, their "
-              f"layout and the block size change no result; rows, slabs and the hash grid change the summation "
+              f"layout, the padded copies and the block size change no result; rows, slabs and the hash grid change the summation "
               f"order: float32 rounding, {abs(x_prod - x_base).max():.2e} m against the baseline).", ""]
 
     out = RESULTS / f"gpu_step_{dev.alias.replace(':', '')}.md"
@@ -170,9 +175,11 @@ def main():
     # The same size in mid-flow: the table above starts from rest (the column still standing),
     # and a step costs more once the column has collapsed and spread.
     flow_rows = []
-    for variant in (production, other_layout, no_lists, baseline):
-        label, kwargs, _ = variant
+    for variant in (production, plain, other_layout, no_lists, baseline):
+        label, kwargs, change = variant
         sim = mpswarp.Simulation(scene, device=dev, **kwargs)
+        if change is not None:
+            change(sim)
         sim.advance_to(args.flow_time)
         flow_rows.append((label, seconds_per_step(sim, 20, 5)))
         if variant is production:

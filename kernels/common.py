@@ -141,6 +141,34 @@ def load_position(x: wp.array[wp.vec3], j: int) -> wp.vec3:
     ...
 
 
+@wp.func_native("""
+#if defined(__CUDA_ARCH__)
+const float4 v = __ldg((const float4*)(x4.data) + j);
+return wp::vec3(v.x, v.y, v.z);
+#else
+if (x4.data) {
+    const float* p = (const float*)(x4.data) + 4 * (long long)j;
+    return wp::vec3(p[0], p[1], p[2]);
+}
+return x.data[j];
+#endif
+""")
+def load_candidate(x4: wp.array[wp.vec4], x: wp.array[wp.vec3], j: int) -> wp.vec3:
+    """x[j] of a pass's candidate positions, where the CUDA step also keeps them padded to 16 bytes
+    (x4[j] = (x[j], 0), both contiguous, read-only in the kernel, 0 <= j < len(x)): on CUDA one
+    16-byte load through the read-only data cache instead of three 4-byte ones. A warp's 32
+    candidates lie scattered over a few cache lines, and each load instruction costs an L1 access
+    per line: three loads cost three times the one's. On the CPU, which keeps no padded copies,
+    x (or x4 where a test gives the solver them: tests/test_neighbor_list.py)."""
+    ...
+
+
+@wp.func
+def pad4(x: wp.vec3) -> wp.vec4:
+    """(x, 0): a position as the padded arrays that load_candidate reads hold it."""
+    return wp.vec4(x[0], x[1], x[2], 0.0)
+
+
 @wp.func
 def in_mask(kind: int, mask: int) -> bool:
     return ((1 << kind) & mask) != 0

@@ -15,6 +15,7 @@ from .common import (
     Constants,
     cell_at,
     cell_index,
+    pad4,
 )
 from .neighbors import NeighborGrid
 from .team import Team, team_done, team_next
@@ -322,13 +323,20 @@ def permute_to_cells(
     u_fixed_a: wp.array[wp.vec3],
     u_fixed_b: wp.array[wp.vec3],
     u_fixed_c: wp.array[wp.vec3],
+    x4_sorted: wp.array[wp.vec4],
+    x4_fixed_a: wp.array[wp.vec4],
+    x4_fixed_b: wp.array[wp.vec4],
+    u4_fixed_b: wp.array[wp.vec4],
 ):
     """Gather the particles into cell order, so that a cell's neighbours are contiguous in memory.
 
     A fluid particle takes its x and u; the particles that no pass moves (walls, dummies and
     retired fluid: those binning just retired keep their position before the step, ``x_rest``)
     are written into the step's other position and velocity buffers too, at rest, since their
-    slots change with every sort. A thread fills slots first + [lo, hi) (team.stride is 1).
+    slots change with every sort. ``x4_sorted``, ``x4_fixed_a``, ``x4_fixed_b``, ``u4_fixed_b``:
+    the padded copies (common.load_candidate) of x_sorted, of the corrected positions and of the
+    step's final positions and velocities, when the step keeps them (else empty).
+    A thread fills slots first + [lo, hi) (team.stride is 1).
     """
     t = wp.tid()
     lo, hi = team_next(team, t, -1)
@@ -341,10 +349,19 @@ def permute_to_cells(
             kind_sorted[k] = kk
             ids_sorted[k] = ids[src]
             if kk == FLUID:
-                x_sorted[k] = x[src]
+                xk = x[src]
+                x_sorted[k] = xk
                 u_sorted[k] = u[src]
+                if x4_sorted.shape[0] != 0:
+                    x4_sorted[k] = pad4(xk)
             else:
                 xk = x_rest[src]
+                if x4_sorted.shape[0] != 0:
+                    x4k = pad4(xk)
+                    x4_sorted[k] = x4k
+                    x4_fixed_a[k] = x4k
+                    x4_fixed_b[k] = x4k
+                    u4_fixed_b[k] = wp.vec4(0.0)
                 zero = wp.vec3(0.0)
                 x_sorted[k] = xk
                 u_sorted[k] = zero

@@ -35,8 +35,10 @@ from the other walls and the dummies is summed once; the step adds the fluid's p
 Arithmetic and loads of the hot loops (``kernels/common.py``): on CUDA a pair's re / r and the
 gradient's w / r^2 come from one hardware reciprocal square root (``pair_weight``,
 ``rsqrt_approx``) and candidate positions are read through the read-only data cache without
-x[j]'s bounds arithmetic (``load_position``); the CPU keeps the exact IEEE forms, bit for bit
-those of the plain expressions.
+x[j]'s bounds arithmetic (``load_position``); the passes over the lists, and the recording pass,
+read them (and the viscosity pass j's velocity) as one 16-byte load from the step's padded
+copies (``load_candidate``; the data structs' ``x4``, which the solver keeps on CUDA). The CPU
+keeps the exact IEEE forms and plain loads, bit for bit those of the plain expressions.
 
 Loop orders: ``particle-loop`` (the textbook's: one thread per particle, which finds its cube and
 loops over the neighbouring cubes) and ``cell-loop`` (the seed's proposal: for each cube, for each
@@ -67,6 +69,7 @@ from .common import (
     cell_index,
     cell_of,
     in_mask,
+    load_candidate,
     load_position,
 )
 from .team import Team, team_done, team_next
@@ -653,7 +656,21 @@ def _pass_kernel(module, name, data_type, one, looped, max_registers=None):
     return kernel
 
 
-def _make_list_kernel(spec, module, looped):
+def _candidate_loader(data_type, padded):
+    """How the passes over the lists and the recording pass load candidate j's position: from the
+    data's padded copy (``padded``: CUDA's form, load_candidate, which the solver gives the
+    copies), or plainly (the CPU's looped form, which has none)."""
+
+    @wp.func(inline=True)
+    def load_j(d: data_type, x: wp.array[wp.vec3], j: int) -> wp.vec3:
+        if wp.static(padded):
+            return load_candidate(d.x4, x, j)
+        return load_position(x, j)
+
+    return load_j
+
+
+def _make_list_kernel(spec, module, looped, padded):
     """Pass ``spec`` over the neighbour lists that the density pass recorded.
 
     A list holds, in the grid loop's reading order, the fluid and wall j (LIST_KINDS: what every
@@ -683,6 +700,7 @@ def _make_list_kernel(spec, module, looped):
     finish = spec.finish
     targets = spec.targets
     data_type = spec.data_type
+    load_j = _candidate_loader(data_type, padded)
 
     @wp.func(inline=True)
     def one(
@@ -709,10 +727,10 @@ def _make_list_kernel(spec, module, looped):
                         j1 = g.list_index[at + sk]
                         j2 = g.list_index[at + 2 * sk]
                         j3 = g.list_index[at + 3 * sk]
-                        x0 = load_position(x, j0)
-                        x1 = load_position(x, j1)
-                        x2 = load_position(x, j2)
-                        x3 = load_position(x, j3)
+                        x0 = load_j(d, x, j0)
+                        x1 = load_j(d, x, j1)
+                        x2 = load_j(d, x, j2)
+                        x3 = load_j(d, x, j3)
                         acc = visit_at(c, d, kind, i, xi, j0, x0, acc)
                         acc = visit_at(c, d, kind, i, xi, j1, x1, acc)
                         acc = visit_at(c, d, kind, i, xi, j2, x2, acc)
@@ -722,21 +740,21 @@ def _make_list_kernel(spec, module, looped):
                     while at + sk < end:
                         j0 = g.list_index[at]
                         j1 = g.list_index[at + sk]
-                        x0 = load_position(x, j0)
-                        x1 = load_position(x, j1)
+                        x0 = load_j(d, x, j0)
+                        x1 = load_j(d, x, j1)
                         acc = visit_at(c, d, kind, i, xi, j0, x0, acc)
                         acc = visit_at(c, d, kind, i, xi, j1, x1, acc)
                         at += 2 * sk
                 while at < end:
                     j = g.list_index[at]
-                    acc = visit_at(c, d, kind, i, xi, j, load_position(x, j), acc)
+                    acc = visit_at(c, d, kind, i, xi, j, load_j(d, x, j), acc)
                     at += sk
                 finish(c, d, i, xi, acc)
 
     return _pass_kernel(module, f"{spec.name}_list", data_type, one, looped, LIST_MAX_REGISTERS)
 
 
-def _make_record_kernel(spec, module, looped):
+def _make_record_kernel(spec, module, looped, padded):
     """Pass ``spec`` (density) over the grid, recording each fluid particle's neighbour list.
 
     A fluid particle sums exactly as the grid loop does (same test, same order) and lists every
@@ -753,6 +771,7 @@ def _make_record_kernel(spec, module, looped):
     data_type = spec.data_type
     # The grid's spans hold no retired particle (binned past the last bin): every j is present.
     every_kind = int(sources) == int(MASK_PRESENT)
+    load_j = _candidate_loader(data_type, padded)
 
     @wp.func
     def record_at(
@@ -762,7 +781,7 @@ def _make_record_kernel(spec, module, looped):
     ):
         # all_listable: j is from a span of fluid only (the split layout's fluid span), no kind to load
         if j != i:
-            xij = load_position(x, j) - xi
+            xij = load_j(d, x, j) - xi
             r2 = wp.dot(xij, xij)
             if r2 < c.list_reach2:
                 source = True
@@ -837,17 +856,22 @@ def _make_record_kernel(spec, module, looped):
 _CACHE = {}
 
 
-def neighbor_kernels(grid: str, search: str, looped: bool = False) -> dict:
+def neighbor_kernels(grid: str, search: str, looped: bool = False, padded: bool = True) -> dict:
     """All neighbour-pass kernels of one configuration, by pass name, in one Warp module.
 
     ``looped``: the passes over the lists loop over claimed ranges (the CPU device's form, see
     _pass_kernel); the dense particle loop's module then has a name of its own, so that each
-    device compiles only its own form."""
+    device compiles only its own form. ``padded`` (the other form, CUDA's): the passes over the
+    lists and the recording pass read candidates from the padded copies
+    (Solver.set_padded_copies); without (``_plain``, a module of its own) from x itself. The
+    looped form reads x."""
     lists = grid == "dense" and search == "particle-loop"
     looped = bool(looped) and lists
-    key = (grid, search, looped)
+    padded = bool(padded) and lists and not looped
+    key = (grid, search, looped, padded)
     if key not in _CACHE:
-        module = wp.get_module(f"mpswarp_{grid}_{search}{'_looped' if looped else ''}".replace("-", "_"))
+        form = "_looped" if looped else "_plain" if lists and not padded else ""
+        module = wp.get_module(f"mpswarp_{grid}_{search}{form}".replace("-", "_"))
         module.options.update(_MODULE_OPTIONS)
         if lists and not looped:
             module.options["fuse_fp"] = LIST_MODULE_FUSE_FP
@@ -858,8 +882,8 @@ def neighbor_kernels(grid: str, search: str, looped: bool = False) -> dict:
         if grid == "dense" and search == "particle-loop":
             for spec in PASSES:
                 if spec.records:
-                    kernels[spec.name + ":list"] = _make_record_kernel(spec, module, looped)
+                    kernels[spec.name + ":list"] = _make_record_kernel(spec, module, looped, padded)
                 elif spec.name in ("viscosity", "pmin", "gradient", "collision"):
-                    kernels[spec.name + ":list"] = _make_list_kernel(spec, module, looped)
+                    kernels[spec.name + ":list"] = _make_list_kernel(spec, module, looped, padded)
         _CACHE[key] = kernels
     return _CACHE[key]

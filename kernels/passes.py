@@ -18,7 +18,9 @@ from .common import (
     Constants,
     cell_index,
     cell_of,
+    load_candidate,
     on_cuda,
+    pad4,
     pair_weight,
     rsqrt_approx,
 )
@@ -77,6 +79,10 @@ class PredictData:
     u_star: wp.array(dtype=wp.vec3)
     status: wp.array(dtype=wp.int32)
     dt: float
+    # the state's positions and velocities padded, as the last step wrote them (CUDA; empty for a
+    # state that step did not write): common.load_candidate
+    x4: wp.array(dtype=wp.vec4)
+    u4: wp.array(dtype=wp.vec4)
 
 
 @wp.func
@@ -99,7 +105,12 @@ def viscosity_init(c: Constants, d: PredictData, i: int) -> wp.vec3:
 def viscosity_pair(
     c: Constants, d: PredictData, i: int, j: int, xij: wp.vec3, r2: float, acc: wp.vec3
 ) -> wp.vec3:
-    return acc + (d.u[j] - d.u[i]) * pair_weight(c, r2)
+    uj = wp.vec3()
+    if d.u4.shape[0] != 0:
+        uj = load_candidate(d.u4, d.u, j)
+    else:
+        uj = d.u[j]
+    return acc + (uj - d.u[i]) * pair_weight(c, r2)
 
 
 @wp.func
@@ -114,6 +125,7 @@ def viscosity_finish(c: Constants, d: PredictData, i: int, xi: wp.vec3, acc: wp.
 class DensityData:
     n: wp.array(dtype=float)
     p: wp.array(dtype=float)
+    x4: wp.array(dtype=wp.vec4)  # r* padded (the CUDA step's lists; else empty): common.load_candidate
 
 
 @wp.func
@@ -142,6 +154,7 @@ def density_finish(c: Constants, d: DensityData, i: int, xi: wp.vec3, acc: float
 class PminData:
     p: wp.array(dtype=float)
     p_min: wp.array(dtype=float)
+    x4: wp.array(dtype=wp.vec4)  # r* padded, as DensityData.x4
 
 
 @wp.func
@@ -173,6 +186,11 @@ class GradientData:
     status: wp.array(dtype=wp.int32)
     stale: wp.array(dtype=wp.int32)
     dt: float
+    x4: wp.array(dtype=wp.vec4)  # r* padded, as DensityData.x4
+    # x_out and u_out padded: x_out for the collision pass, both for the next step's viscosity
+    # pass where x_out is the step's final state (no collision model); empty: not kept
+    x4_out: wp.array(dtype=wp.vec4)
+    u4_out: wp.array(dtype=wp.vec4)
 
 
 @wp.func
@@ -204,8 +222,13 @@ def gradient_pair(
 def gradient_finish(c: Constants, d: GradientData, i: int, xi: wp.vec3, acc: wp.vec3):
     du = (-d.dt * c.inv_rho * c.gradient_coeff) * acc
     x_new = xi + du * d.dt
-    d.u_out[i] = d.u_star[i] + du
+    u_new = d.u_star[i] + du
+    d.u_out[i] = u_new
     d.x_out[i] = x_new
+    if d.x4_out.shape[0] != 0:
+        d.x4_out[i] = pad4(x_new)
+    if d.u4_out.shape[0] != 0:
+        d.u4_out[i] = pad4(u_new)
     flag_drift(c, d.status, d.stale, d.ids[i], xi, x_new)  # xi is r*
 
 
@@ -223,6 +246,9 @@ class CollisionData:
     status: wp.array(dtype=wp.int32)
     stale: wp.array(dtype=wp.int32)
     dt: float
+    x4: wp.array(dtype=wp.vec4)  # the corrected positions padded, as DensityData.x4
+    x4_out: wp.array(dtype=wp.vec4)  # x_out and u_out padded, for the next step's viscosity pass
+    u4_out: wp.array(dtype=wp.vec4)
 
 
 @wp.func
@@ -250,8 +276,12 @@ def collision_pair(
 @wp.func
 def collision_finish(c: Constants, d: CollisionData, i: int, xi: wp.vec3, acc: wp.vec3):
     x_new = xi + acc * d.dt
-    d.u_out[i] = d.u[i] + acc
+    u_new = d.u[i] + acc
+    d.u_out[i] = u_new
     d.x_out[i] = x_new
+    if d.x4_out.shape[0] != 0:
+        d.x4_out[i] = pad4(x_new)
+        d.u4_out[i] = pad4(u_new)
     flag_drift(c, d.status, d.stale, d.ids[i], d.x_ref[i], x_new)
 
 

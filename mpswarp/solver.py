@@ -328,6 +328,7 @@ class Solver:
             raise ValueError("the cell loop walks the cells of the dense grid: use grid='dense'")
         source = "all-pairs" if self.search == "all-pairs" else self.grid
         loop = "cell-loop" if self.search == "cell-loop" else "particle-loop"
+        self._kernel_form = (source, loop)
         self.kernels = neighbor_kernels(source, loop, looped=not model.device.is_cuda)
         phys = model.scene.physics
         self.viscous = model.scene.effective_viscosity > 0.0  # physical or artificial
@@ -384,6 +385,10 @@ class Solver:
         # gathers them into x_star and u_star. The other grids predict into those directly.
         self.x_pred = wp.array(model.initial_x, dtype=wp.vec3, device=dev) if self.reorder else self.x_star
         self.u_pred = wp.zeros(n, dtype=wp.vec3, device=dev) if self.reorder else self.u_star
+        self.x4_star = self.x4_corr = self.x4_final = self.u4_final = None
+        if dev.is_cuda and self.reorder:
+            self.set_padded_copies(True)
+        self._primed = True  # the step now running started from a state no step wrote (_prime)
         # The state whose positions the grid (and the lists) were last built from by a step (at
         # its r*), for the next step's viscosity pass; None: the next step builds one first.
         self._grid_state = None
@@ -417,6 +422,34 @@ class Solver:
                                  dtype=wp.int32, device=dev)
         if self.split:
             self._sum_static_density()
+
+    def set_padded_copies(self, on: bool) -> None:
+        """Keep the step's positions padded to 16 bytes as well (the dense grid's cell order; on
+        by default on CUDA), which the passes over the lists and the recording pass then read
+        their candidates from, one load each instead of three (kernels/common.py,
+        load_candidate): r* (``x4_star``), the corrected positions (``x4_corr``), and the step's
+        final positions and velocities (``x4_final``, ``u4_final``), which the next step's
+        viscosity pass reads. The gather into cell order writes x4_star and the walls' and
+        dummies' slots of the others, the gradient and collision passes the fluid's; in the split
+        layout the static slots hold the model's positions from here on. Off (the CPU's default;
+        on CUDA the kernels' plain form, for benchmarks/gpu_step.py's comparison) the passes read
+        x and u themselves; the results are the same bit for bit. The CPU tests turn them on to
+        hold the copies to what they copy (the CPU's kernels read them in their CUDA form only).
+        The next step reads the grid, as a first step does."""
+        m = self.model
+        if on and not self.reorder:
+            raise ValueError("the padded copies are of the dense grid's cell order: grid = 'dense'")
+        self.x4_star = self.x4_corr = self.x4_final = self.u4_final = None
+        if on:
+            padded = np.zeros((m.particle_count, 4), dtype=np.float32)
+            padded[:, :3] = m.initial_x
+            self.x4_star, self.x4_corr, self.x4_final = (wp.array(padded, dtype=wp.vec4, device=m.device)
+                                                         for _ in range(3))
+            self.u4_final = wp.zeros(m.particle_count, dtype=wp.vec4, device=m.device)
+        if m.device.is_cuda:
+            self.kernels = neighbor_kernels(*self._kernel_form, padded=on)
+        self._grid_state = None
+        self.invalidate()
 
     def _sum_static_density(self) -> None:
         """The split layout's fixed part: the walls' and dummies' bins, and each wall's number
@@ -539,8 +572,11 @@ class Solver:
         state's positions, and the dense grid also gathers the state into that cell order (the
         slots change; the ids follow).
         """
-        if self._grid_state is not state_in:
+        self._primed = self._grid_state is not state_in
+        if self._primed:
             self._prime(state_in)
+            if self.x4_final is not None:  # a recorded CPU step from this state read the copies
+                self.invalidate()
         self._grid_state = None  # until the step has run
         self._run_step(state_in, state_out, dt)
         self._grid_state = state_out
@@ -595,7 +631,8 @@ class Solver:
             x, u, kind, ids = self.x_star, self.u_star, self.cell_key, self.neighbor_count
             self._launch_ranges(grid_kernels.permute_to_cells, self.sort_count, lambda w: (
                 [self.sorted_index, state.particle_x, state.particle_u, state.particle_x, state.particle_kind,
-                 state.particle_id], [x, u, kind, ids, x, x, x, u, u, u]), chunk=self.slots_per_thread)
+                 state.particle_id], [x, u, kind, ids, x, x, x, u, u, u, None, None, None, None]),
+                chunk=self.slots_per_thread)
             count = self.sort_count
             for src, dst in ((x, state.particle_x), (u, state.particle_u), (kind, state.particle_kind),
                              (ids, state.particle_id)):
@@ -630,6 +667,8 @@ class Solver:
         g = self.neighbor_grid
         x_corr, u_corr = (self.x_corr, self.u_corr) if self.collision else (state_out.particle_x, state_out.particle_u)
         x_in, u_in = state_in.particle_x, state_in.particle_u
+        # the padded copies of the corrected positions: the final ones without a collision model
+        x4_corr = self.x4_corr if self.collision else self.x4_final
         kind_in, ids_in = state_in.particle_kind, state_in.particle_id
         # With neighbour lists, density records them; P_min, the gradient and the collision model
         # read them, and so does the next step's viscosity pass.
@@ -640,6 +679,8 @@ class Solver:
         predict = PredictData()
         predict.u, predict.ids, predict.x_star, predict.u_star = u_in, ids_in, self.x_pred, self.u_pred
         predict.status, predict.dt = self.status, dt
+        if not self._primed:  # the last step's padded copies are of this state
+            predict.x4, predict.u4 = self.x4_final, self.u4_final
         if self.viscous:
             self.gather("viscosity" + listed, x_in, predict, kind_in, self.reorder)
         else:
@@ -656,7 +697,7 @@ class Solver:
         kind, ids = state_out.particle_kind, state_out.particle_id
         if self.reorder:
             outputs = [self.x_star, self.u_star, kind, ids, x_corr, state_out.particle_x, x_corr, u_corr,
-                       state_out.particle_u, u_corr]
+                       state_out.particle_u, u_corr, self.x4_star, x4_corr, self.x4_final, self.u4_final]
             self._launch_ranges(grid_kernels.permute_to_cells, self.sort_count, lambda w: (
                 [self.sorted_index, self.x_pred, self.u_pred, x_in, kind_in, ids_in], outputs),
                 chunk=self.slots_per_thread)
@@ -664,22 +705,25 @@ class Solver:
             self._call(lambda: (wp.copy(kind, kind_in), wp.copy(ids, ids_in)))
 
         density = DensityData()
-        density.n, density.p = state_out.particle_n, state_out.particle_p
+        density.n, density.p, density.x4 = state_out.particle_n, state_out.particle_p, self.x4_star
         self.gather("density" + listed, self.x_star, density, kind, self.reorder)  # eqs. 9 and 8
         if self.pmin:
             pmin = PminData()
-            pmin.p, pmin.p_min = state_out.particle_p, self.p_min
+            pmin.p, pmin.p_min, pmin.x4 = state_out.particle_p, self.p_min, self.x4_star
             self.gather("pmin" + listed, self.x_star, pmin, kind, self.reorder)
         grad = GradientData()
         grad.p, grad.p_min, grad.u_star = state_out.particle_p, self.p_min, self.u_star
         grad.ids, grad.x_out, grad.u_out = ids, x_corr, u_corr
         grad.status, grad.stale, grad.dt = self.status, g.list_stale, dt
+        grad.x4, grad.x4_out = self.x4_star, x4_corr
+        grad.u4_out = None if self.collision else self.u4_final
         self.gather("gradient" + listed, self.x_star, grad, kind, self.reorder)  # eqs. 10 and 11
         if self.collision:
             col = CollisionData()
             col.kind, col.u, col.x_ref, col.ids = kind, u_corr, self.x_star, ids
             col.x_out, col.u_out = state_out.particle_x, state_out.particle_u
             col.status, col.stale, col.dt = self.status, g.list_stale, dt
+            col.x4, col.x4_out, col.u4_out = self.x4_corr, self.x4_final, self.u4_final
             self.gather("collision" + (":list" if self.collision_reads_list else ""), x_corr, col, kind,
                         self.reorder)  # METHOD.md step 6
         if g.wall_skip:  # for the next step's binning, now that density has read it

@@ -14,7 +14,7 @@ import warp as wp
 import mpswarp
 from conftest import small_scene
 from mpswarp.kernels.common import LIST_SKIN
-from mpswarp.particles import DUMMY, FLUID, WALL, generate_particles
+from mpswarp.particles import DUMMY, FLUID, RETIRED, WALL, generate_particles
 
 
 def scene_2d():
@@ -61,10 +61,11 @@ def test_lists_give_the_grid_loops_sums_bit_for_bit(case, device):
 @pytest.mark.parametrize("case", ["2d", "3d", "near-coincident"])
 def test_the_cuda_form_of_the_list_passes_gives_the_grid_loops_sums_bit_for_bit(case, monkeypatch):
     """CUDA's form of the passes over the lists (a thread per particle, four entries at a time
-    with their loads first, the module compiled without fused multiply-adds), run here on the CPU
-    device with one particle per task: the run is that of the same module's grid loop bit for bit,
-    so CI covers the unrolled loop (with one of its four visits left out, positions differ by up
-    to 0.02 m in near_coincident_2d)."""
+    with their loads first, the module compiled without fused multiply-adds, the candidates read
+    from the padded copies), run here on the CPU device with one particle per task: the run is
+    that of the same module's grid loop bit for bit, so CI covers the unrolled loop and the
+    copies (with one of its four visits left out, positions differ by up to 0.02 m in
+    near_coincident_2d)."""
     import mpswarp.solver
     from mpswarp.kernels.neighbors import LIST_UNROLL, neighbor_kernels
 
@@ -75,11 +76,65 @@ def test_the_cuda_form_of_the_list_passes_gives_the_grid_loops_sums_bit_for_bit(
     for lists in (True, False):
         sim = mpswarp.Simulation(scene, device="cpu", neighbor_list=lists, workers=1)
         sim.solver.kernels = neighbor_kernels("dense", "particle-loop", looped=False)
-        sim.solver.invalidate()
+        sim.solver.set_padded_copies(lists)  # the reference reads the plain arrays
         sim.step(40)
         sims.append(sim)
     assert sims[0].solver.neighbor_list
     assert_same_run(*sims)
+
+
+@pytest.mark.parametrize("case", ["2d", "2d-split", "3d-no-collision"])
+def test_the_padded_copies_hold_the_positions_and_velocities_they_copy(case, device):
+    """The passes over the lists read candidates from 16-byte padded copies of r*, the corrected
+    positions and the step's final state (Solver.set_padded_copies, CUDA's default; kept here
+    on the CPU too): after 51 steps (on CUDA, replayed from a graph) each holds exactly the vector
+    array it copies, with 0 after it, in every present slot (fluid, walls, dummies), with every
+    particle sorted each step or only the fluid (split layout), with and without a collision
+    model (without one the gradient pass writes the final state), and through a diagnostic grid
+    build after 41 steps (the next step gathers the state into a new order first, and reads no
+    copy); the run is the one without copies bit for bit."""
+    if case == "3d-no-collision":
+        scene = scene_3d(collision_distance_over_l0=0.0)
+    else:
+        scene = scene_2d()
+    runs = []
+    for padded in (True, False):
+        sim = mpswarp.Simulation(scene, device=device, split_layout=case == "2d-split")
+        sim.solver.set_padded_copies(padded)
+        sim.step(41)
+        sim.solver.count_neighbors(wp.array(sim.model.initial_x, dtype=wp.vec3, device=device))
+        sim.step(10)
+        runs.append(sim)
+    assert_same_run(*runs)
+    sim = runs[0]
+    s = sim.solver
+    assert s.reorder and s.neighbor_list and s.split == (case == "2d-split")
+    assert s.collision == (case != "3d-no-collision")
+    present = sim.state.particle_kind.numpy() != RETIRED
+    pairs = [(s.x4_star, s.x_star), (s.x4_final, sim.state.particle_x), (s.u4_final, sim.state.particle_u)]
+    if s.collision:
+        pairs.append((s.x4_corr, s.x_corr))
+    for padded, plain in pairs:
+        p, v = padded.numpy()[present], plain.numpy()[present]
+        assert np.array_equal(p[:, :3], v)
+        assert not p[:, 3].any()
+
+
+@pytest.mark.parametrize("case", ["2d", "3d"])
+def test_cuda_runs_the_same_with_and_without_the_padded_copies(case, cuda_device):
+    """CUDA's kernels in their plain form (Solver.set_padded_copies(False): three loads a
+    candidate, from x itself) give the default run's positions, velocities and pressures bit for
+    bit after 40 steps."""
+    scene = {"2d": scene_2d, "3d": scene_3d}[case]()
+    runs = []
+    for padded in (True, False):
+        sim = mpswarp.Simulation(scene, device=cuda_device)
+        assert sim.solver.x4_star is not None
+        sim.solver.set_padded_copies(padded)
+        sim.step(40)
+        runs.append(sim)
+    assert runs[1].solver.x4_star is None
+    assert_same_run(*runs)
 
 
 def list_of(sim, i):
