@@ -17,7 +17,9 @@
 Both run in the same process on the same device; the ratio is what to quote. Also reports the
 real-time factor (simulated seconds per wall second) of dam_break_3d at l0 = 0.01 and 0.005 m, at
 c dt / l0 = 0.4 and 0.8 (the scene's), each next to its surge-front error against Martin &
-Moyce's experiment, and a 3D still tank's floor pressure at both.
+Moyce's experiment (at the scene's dt also with the grid in every pass, a thread per row of
+cells, the other row split, 128 threads per block and without the padded copies), and a 3D still
+tank's floor pressure at both.
 
     python3 benchmarks/gpu_step.py --device cuda:0 [--l0 0.0029]
 """
@@ -211,9 +213,9 @@ def main():
     lines += ["Real-time factor (simulated s per wall s), column 0.25 x 0.2 x 0.5 m, with the surge front's "
               "error against Martin & Moyce (1952, a = 2.25 in series, T* <= 2.8; RMS and largest |Z_sim - Z_exp| "
               "in units of the column width) of the production run at that dt:", "",
-              "| l0 [m] | particles | fluid | c dt / l0 | neighbour lists | lanes per particle | rows per cell | dt [s] | "
-              "ms/step | real-time factor | front RMS / a | front max / a |",
-              "|---:|---:|---:|---:|---|---:|---:|---:|---:|---:|---:|---:|"]
+              "| l0 [m] | particles | fluid | c dt / l0 | neighbour lists | lanes per particle | rows per cell | "
+              "threads per block | padded copies | dt [s] | ms/step | real-time factor | front RMS / a | front max / a |",
+              "|---:|---:|---:|---:|---|---:|---:|---:|---|---:|---:|---:|---:|---:|"]
     for l0 in args.rtf_l0:
         for courant in (0.4, 0.8):
             scene = dataclasses.replace(base_scene, particle_spacing=l0,
@@ -225,26 +227,34 @@ def main():
             # and the other row split. Every row is timed from the same flow state, the end of the
             # front history (t* = 2.8): a step costs more once the column has spread.
             t_flow = sim.time
-            variants = [(True, 1, None)]
+            # (lists, lanes, row split, threads per block, padded copies)
+            default = (True, 1, None, 256, True)
+            variants = [default]
             if courant == base_scene.numerics.courant_sound:
-                variants += [(False, 1, None), (False, 3 ** (sim.model.dimension - 1), None), (True, 1, other_split)]
-            for lists, lanes, row_split in variants:
+                variants += [(False, 1, None, 256, True), (False, 3 ** (sim.model.dimension - 1), None, 256, True),
+                             (True, 1, other_split, 256, True), (True, 1, None, 128, True),
+                             (True, 1, None, 256, False)]
+            for variant in variants:
+                lists, lanes, row_split, block, padded = variant
                 run = sim
-                if (lists, lanes, row_split) != (True, 1, None):
+                if variant != default:
                     run = mpswarp.Simulation(scene, device=dev, row_split=row_split, neighbor_list=lists)
                     run.set_particle_lanes(lanes)
+                    run.solver.block_dim = block
+                    run.solver.set_padded_copies(padded)
                     run.advance_to(t_flow)
                 t = seconds_per_step(run, 100, 5)
                 front = f"{err.rms:.3f} | {err.max:.3f}" if run is sim else "same* | same*"
                 lines.append(f"| {l0} | {run.particle_count:,} | {run.fluid_count:,} | {courant:g} | "
-                             f"{'yes' if lists else 'no'} | {lanes} | {run.model.row_split} | {run.dt:.3g} | "
+                             f"{'yes' if lists else 'no'} | {lanes} | {run.model.row_split} | {block} | "
+                             f"{'yes' if padded else 'no'} | {run.dt:.3g} | "
                              f"{t * 1e3:.3f} | {run.dt / t:.2f} | {front} |")
                 if run is not sim:
                     del run
             del sim
             write(out, lines)
-    lines += ["", "same*: to float32 rounding (the lists and lanes change no result; rows change the summation "
-              "order only).", ""]
+    lines += ["", "same*: to float32 rounding (the lists, lanes, block size and padded copies change no result; "
+              "rows change the summation order only).", ""]
     lines += still_tank_3d(dev, args.rtf_l0[0])
     write(out, lines)
     print("\n".join(lines))
