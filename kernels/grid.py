@@ -348,19 +348,16 @@ def permute_to_cells(
             kk = kind[src]
             kind_sorted[k] = kk
             ids_sorted[k] = ids[src]
+            xk = wp.vec3()
             if kk == FLUID:
                 xk = x[src]
                 x_sorted[k] = xk
                 u_sorted[k] = u[src]
-                if x4_sorted.shape[0] != 0:
-                    x4_sorted[k] = pad4(xk)
             else:
                 xk = x_rest[src]
-                if x4_sorted.shape[0] != 0:
-                    x4k = pad4(xk)
-                    x4_sorted[k] = x4k
-                    x4_fixed_a[k] = x4k
-                    x4_fixed_b[k] = x4k
+                if x4_fixed_a.shape[0] != 0:
+                    x4_fixed_a[k] = pad4(xk)
+                    x4_fixed_b[k] = pad4(xk)
                     u4_fixed_b[k] = wp.vec4(0.0)
                 zero = wp.vec3(0.0)
                 x_sorted[k] = xk
@@ -371,6 +368,8 @@ def permute_to_cells(
                 u_fixed_a[k] = zero
                 u_fixed_b[k] = zero
                 u_fixed_c[k] = zero
+            if x4_sorted.shape[0] != 0:
+                x4_sorted[k] = pad4(xk)
             # The passes read neighbours through the order array: in cell order it is the identity.
             order[k] = k
             k += 1

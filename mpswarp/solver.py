@@ -434,8 +434,10 @@ class Solver:
         layout the static slots hold the model's positions from here on. Off (the CPU's default;
         on CUDA the kernels' plain form, for benchmarks/gpu_step.py's comparison) the passes read
         x and u themselves; the results are the same bit for bit. The CPU tests turn them on to
-        hold the copies to what they copy (the CPU's kernels read them in their CUDA form only).
-        The next step reads the grid, as a first step does."""
+        hold the copies to what they copy (the CPU's looped kernels then read the velocity copy
+        only, its kernels in their CUDA form all of them). The next step reads the grid, as a
+        first step does: a step's viscosity pass reads the copies only from a state the last
+        step wrote (with every list stale otherwise, its padded list loads never run)."""
         m = self.model
         if on and not self.reorder:
             raise ValueError("the padded copies are of the dense grid's cell order: grid = 'dense'")
