@@ -39,7 +39,7 @@ from accuracy import MARTIN_MOYCE, T_STAR_MAX
 from mpswarp import validation
 from mpswarp.particles import count_particles
 from mpswarp.solver import CUDA_SPLIT_MIN_PARTICLES
-from timing import seconds_per_step
+from timing import seconds_per_step, write_table
 
 RESULTS = Path(__file__).parent / "results"
 
@@ -172,7 +172,7 @@ def main():
               f"order: float32 rounding, {abs(x_prod - x_base).max():.2e} m against the baseline).", ""]
 
     out = RESULTS / f"gpu_step_{dev.alias.replace(':', '')}.md"
-    write(out, lines)  # after every table: a run cut short keeps what it measured
+    write_table(out, lines)  # after every table: a run cut short keeps what it measured
 
     # The same size in mid-flow: the table above starts from rest (the column still standing),
     # and a step costs more once the column has collapsed and spread.
@@ -198,7 +198,7 @@ def main():
     lines += [""]
     lines += kernel_table(f"Per-kernel GPU time of one un-captured production step in mid-flow (t = "
                           f"{args.flow_time:g} s), l0 = {args.l0} m:", flow_breakdown, flow_sort)
-    write(out, lines)
+    write_table(out, lines)
     for l0, row_split in ((args.l0, None), (args.l0, other_split), (args.rtf_l0[0], None)):
         sim = mpswarp.Simulation(dataclasses.replace(base_scene, particle_spacing=l0), device=dev,
                                  row_split=row_split)
@@ -206,7 +206,7 @@ def main():
         lines += kernel_table(f"Per-kernel GPU time of one un-captured {what} from rest, l0 = {l0} m "
                               f"({sim.particle_count:,} particles):", breakdown(sim), sort_ms(sim))
         del sim
-        write(out, lines)
+        write_table(out, lines)
 
     t_ref, z_ref = validation.read_martin_moyce(MARTIN_MOYCE, "a225", t_star_max=T_STAR_MAX)
     width = base_scene.fluid[0].max[0] - base_scene.fluid[0].min[0]
@@ -252,20 +252,12 @@ def main():
                 if run is not sim:
                     del run
             del sim
-            write(out, lines)
+            write_table(out, lines)
     lines += ["", "same*: to float32 rounding (the lists, lanes, block size and padded copies change no result; "
               "rows change the summation order only).", ""]
     lines += still_tank_3d(dev, args.rtf_l0[0])
-    write(out, lines)
+    write_table(out, lines)
     print("\n".join(lines))
-
-
-def write(path: Path, lines) -> None:
-    """The table so far, replaced whole (a temporary file renamed over it)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text("\n".join(lines) + "\n")
-    tmp.replace(path)
 
 
 if __name__ == "__main__":

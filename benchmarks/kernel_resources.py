@@ -110,6 +110,7 @@ def main():
     ptxas = find_ptxas(args.ptxas)
 
     import warp as wp
+    from timing import write_table
 
     wp.config.log_level = wp.LOG_WARNING
     wp.config.quiet = True
@@ -146,14 +147,10 @@ def main():
         warps = " | ".join(str(resident_warps(r["registers"], r["shared"], b, limits)) for b in BLOCK_SIZES)
         lines.append(f"| {r['module']} | {r['kernel']} | {r['registers']} | {r['stores']} | {r['loads']} | "
                      f"{r['stack']} | {r['shared']} | {warps} |")
-    text = "\n".join(lines) + "\n"
-    print(text)
+    print("\n".join(lines))
     if args.record_cap is None and args.list_cap is None:
-        RESULTS.mkdir(exist_ok=True)
         target = RESULTS / f"kernel_resources_sm{args.arch}.md"
-        tmp = target.with_suffix(".md.tmp")
-        tmp.write_text(text)
-        os.replace(tmp, target)
+        write_table(target, lines)
         print(f"wrote {target.relative_to(Path(__file__).parent.parent)}", file=sys.stderr)
 
 

@@ -22,11 +22,12 @@ import argparse
 import dataclasses
 import hashlib
 import json
-import os
 import statistics
 import subprocess
 import sys
 from pathlib import Path
+
+from timing import write_table
 
 RESULTS = Path(__file__).parent / "results"
 DEFAULT_VARIANTS = "56:48:256,64:48:256,56:48:128,48:48:256"
@@ -54,7 +55,6 @@ def run_one(variant: str, device: str, l0: float, flow_time: float) -> dict:
 
     wp.config.log_level = wp.LOG_WARNING
     wp.config.quiet = True
-    sys.path.insert(0, str(Path(__file__).parent))
     from mpswarp.kernels import neighbors
 
     neighbors.RECORD_MAX_REGISTERS = record_cap
@@ -99,7 +99,7 @@ def main():
         for v in variants:
             cmd = [sys.executable, __file__, "--one", v, "--device", args.device, "--l0", str(args.l0),
                    "--flow-time", str(args.flow_time)]
-            run = subprocess.run(cmd, capture_output=True, text=True, env=dict(os.environ))
+            run = subprocess.run(cmd, capture_output=True, text=True)
             lines = [line for line in run.stdout.splitlines() if line.startswith("RESULT ")]
             if run.returncode != 0 or not lines:
                 raise SystemExit(f"variant {v} failed:\n{run.stderr[-3000:]}")
@@ -124,13 +124,8 @@ def main():
         record_cap, list_cap, block = v.split(":")
         lines.append(f"| {record_cap} | {list_cap} | {block} | {rest * 1e3:.3f} | {ref_rest / rest:.3f} | "
                      f"{flow * 1e3:.3f} | {ref_flow / flow:.3f} | {'bit for bit' if same else 'DIFFERENT'} |")
-    text = "\n".join(lines) + "\n"
-    print(text)
-    RESULTS.mkdir(exist_ok=True)
-    target = RESULTS / f"register_caps_{first['alias'].replace(':', '')}.md"
-    tmp = target.with_suffix(".md.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, target)
+    print("\n".join(lines))
+    write_table(RESULTS / f"register_caps_{first['alias'].replace(':', '')}.md", lines)
 
 
 if __name__ == "__main__":

@@ -1,7 +1,8 @@
-"""Shared timing helper of the benchmarks: median seconds per step after warm-up."""
+"""Shared helpers of the benchmarks: median seconds per step after warm-up, and writing a table."""
 
 import statistics
 import time
+from pathlib import Path
 
 import warp as wp
 
@@ -22,3 +23,11 @@ def seconds_per_step(sim, steps: int, repeats: int, warmup: int = 3) -> float:
         times.append((time.perf_counter() - t0) / steps)
     sim.check()
     return statistics.median(times)
+
+
+def write_table(path: Path, lines) -> None:
+    """The table's lines, replacing ``path`` whole (a temporary file renamed over it)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text("\n".join(lines) + "\n")
+    tmp.replace(path)
