@@ -18,7 +18,7 @@ Both run in the same process on the same device; the ratio is what to quote. Als
 real-time factor (simulated seconds per wall second) of dam_break_3d at l0 = 0.01 and 0.005 m, at
 c dt / l0 = 0.4 and 0.8 (the scene's), each next to its surge-front error against Martin &
 Moyce's experiment (at the scene's dt also with the grid in every pass, a thread per row of
-cells, the other row split, 128 threads per block and without the padded copies), and a 3D still
+cells, the other row split, 128 and 64 threads per block and without the padded copies), and a 3D still
 tank's floor pressure at both.
 
     python3 benchmarks/gpu_step.py --device cuda:0 [--l0 0.0029]
@@ -113,7 +113,7 @@ def main():
     ap.add_argument("--device", default="cuda:0")
     ap.add_argument("--l0", type=float, default=0.0025, help="spacing of the large dam_break_3d [m]")
     ap.add_argument("--rtf-l0", type=float, nargs="+", default=[0.01, 0.005],
-                    help="spacings of the real-time-factor table [m] (the first also gets a breakdown)")
+                    help="spacings of the real-time-factor table [m] (each also gets a per-kernel breakdown)")
     ap.add_argument("--steps", type=int, default=50)
     ap.add_argument("--flow-time", type=float, default=0.3,
                     help="simulated time of the mid-flow timing of the large dam_break_3d [s]")
@@ -199,7 +199,7 @@ def main():
     lines += kernel_table(f"Per-kernel GPU time of one un-captured production step in mid-flow (t = "
                           f"{args.flow_time:g} s), l0 = {args.l0} m:", flow_breakdown, flow_sort)
     write_table(out, lines)
-    for l0, row_split in ((args.l0, None), (args.l0, other_split), (args.rtf_l0[0], None)):
+    for l0, row_split in ((args.l0, None), (args.l0, other_split)) + tuple((l, None) for l in args.rtf_l0):
         sim = mpswarp.Simulation(dataclasses.replace(base_scene, particle_spacing=l0), device=dev,
                                  row_split=row_split)
         what = 'production step' if row_split is None else f'step with {row_split} rows per cell'
@@ -232,7 +232,7 @@ def main():
             variants = [default]
             if courant == base_scene.numerics.courant_sound:
                 variants += [(False, 1, None, 256, True), (False, 3 ** (sim.model.dimension - 1), None, 256, True),
-                             (True, 1, other_split, 256, True), (True, 1, None, 128, True),
+                             (True, 1, other_split, 256, True), (True, 1, None, 128, True), (True, 1, None, 64, True),
                              (True, 1, None, 256, False)]
             for variant in variants:
                 lists, lanes, row_split, block, padded = variant
