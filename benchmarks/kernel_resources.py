@@ -7,7 +7,7 @@ memory. This compiles the production CUDA modules to PTX with Warp's NVRTC (no G
 assembles them with NVIDIA's ``ptxas -v`` and writes, per kernel: registers, spill stores and
 loads, stack, shared memory, and the warps per SM that the register file and shared memory allow
 at 128 and 256 threads per block. It does not time anything: a cap is settled by
-``benchmarks/gpu_step.py`` on a GPU; this shows what a cap does to spills and occupancy first.
+``benchmarks/register_caps.py`` on a GPU; this shows what a cap does to spills and occupancy first.
 
 ``ptxas`` comes from a CUDA toolkit, or from PyPI without one (``pip install nvidia-cuda-nvcc``:
 it must be at least as new as the PTX that Warp's NVRTC writes).
@@ -116,6 +116,7 @@ def main():
     wp.config.quiet = True
     wp.init()
     from mpswarp.kernels import grid, integrate, neighbors, team
+    from mpswarp.solver import BLOCK_DIM
 
     if args.record_cap is not None:
         neighbors.RECORD_MAX_REGISTERS = args.record_cap
@@ -139,7 +140,7 @@ def main():
              f"passes over the lists {neighbors.LIST_MAX_REGISTERS} registers. Resident warps per SM (of "
              f"{limits['warps']}) from the register file ({limits['registers']:,}, allocated per warp in "
              f"units of {REGISTER_UNIT}) and shared memory; the step's kernels launch "
-             f"{BLOCK_SIZES[-1]} threads per block.", "",
+             f"{BLOCK_DIM} threads per block.", "",
              "| module | kernel | registers | spill stores [B] | spill loads [B] | stack [B] | shared [B] | "
              + " | ".join(f"warps/SM at {b}" for b in BLOCK_SIZES) + " |",
              "|---|---|---:|---:|---:|---:|---:|" + "---:|" * len(BLOCK_SIZES)]

@@ -30,7 +30,18 @@ from pathlib import Path
 from timing import write_table
 
 RESULTS = Path(__file__).parent / "results"
-DEFAULT_VARIANTS = "56:48:256,64:48:256,56:48:128,48:48:256"
+# Compared against the defaults (kernels/neighbors.py, mpswarp/solver.py), which come first.
+OTHER_VARIANTS = ("64:48:256", "56:48:128", "48:48:256")
+
+
+def default_variants() -> list[str]:
+    """The code's own caps and block size, then OTHER_VARIANTS (less any that equals them)."""
+    from mpswarp.kernels import neighbors
+    from mpswarp.solver import BLOCK_DIM
+
+    caps = ["none" if c is None else str(c) for c in (neighbors.RECORD_MAX_REGISTERS, neighbors.LIST_MAX_REGISTERS)]
+    reference = ":".join(caps + [str(BLOCK_DIM)])
+    return [reference] + [v for v in OTHER_VARIANTS if v != reference]
 
 
 def parse_variant(text: str) -> tuple[int | None, int | None, int]:
@@ -79,15 +90,15 @@ def main():
     ap.add_argument("--device", default="cuda:0")
     ap.add_argument("--l0", type=float, default=0.0025, help="spacing of dam_break_3d [m]")
     ap.add_argument("--flow-time", type=float, default=0.3, help="simulated time of the mid-flow timing [s]")
-    ap.add_argument("--variants", default=DEFAULT_VARIANTS,
-                    help="comma-separated record_cap:list_cap:threads_per_block; the first is the reference")
+    ap.add_argument("--variants", help="comma-separated record_cap:list_cap:threads_per_block; the first is the "
+                    "reference (default: the code's own, then " + ", ".join(OTHER_VARIANTS) + ")")
     ap.add_argument("--rounds", type=int, default=2, help="times each variant runs, alternating")
     ap.add_argument("--one", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.one:
         print("RESULT " + json.dumps(run_one(args.one, args.device, args.l0, args.flow_time)), flush=True)
         return
-    variants = args.variants.split(",")
+    variants = args.variants.split(",") if args.variants else default_variants()
     for v in variants:
         parse_variant(v)
     if not args.device.startswith("cuda"):
@@ -100,10 +111,10 @@ def main():
             cmd = [sys.executable, __file__, "--one", v, "--device", args.device, "--l0", str(args.l0),
                    "--flow-time", str(args.flow_time)]
             run = subprocess.run(cmd, capture_output=True, text=True)
-            lines = [line for line in run.stdout.splitlines() if line.startswith("RESULT ")]
-            if run.returncode != 0 or not lines:
+            found = [line for line in run.stdout.splitlines() if line.startswith("RESULT ")]
+            if run.returncode != 0 or not found:
                 raise SystemExit(f"variant {v} failed:\n{run.stderr[-3000:]}")
-            results[v].append(json.loads(lines[-1][len("RESULT "):]))
+            results[v].append(json.loads(found[-1][len("RESULT "):]))
             r = results[v][-1]
             print(f"{v}: {r['rest'] * 1e3:.3f} ms from rest, {r['flow'] * 1e3:.3f} ms in mid-flow ({r['device']})",
                   flush=True)

@@ -46,6 +46,9 @@ INSERTION_BUDGET = 8
 # 2,680,576 particles; 0.530 / 0.740 against 0.570 / 0.727 at 478,016; 0.287 / 0.327 against
 # 0.270 / 0.301 at 98,536, where its second span per row costs more than the walls' sort saves.
 CUDA_SPLIT_MIN_PARTICLES = 1_000_000
+# Threads per block of the neighbour passes on CUDA (Solver.block_dim; benchmarks/gpu_step.py and
+# benchmarks/register_caps.py compare others).
+BLOCK_DIM = 256
 _TARGETS = {spec.name: spec.targets for spec in PASSES}
 _FLAG_SLOTS = (STATUS_MARGIN_COUNT, STATUS_ESCAPED_COUNT, STATUS_NAN_COUNT)  # count, first particle, first step
 
@@ -411,8 +414,7 @@ class Solver:
             self.hash_grid.reserve(n)
             g.hash_id = self.hash_grid.id
         self.neighbor_grid = g
-        # Threads per block of the neighbour passes on CUDA (benchmarks/gpu_step.py compares).
-        self.block_dim = 256
+        self.block_dim = BLOCK_DIM
         g.particle_lanes = 1
         g.list_stale = wp.ones(model.cell_count, dtype=wp.int32, device=dev)
         self.set_neighbor_list(True if neighbor_list is None else neighbor_list)
