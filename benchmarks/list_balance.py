@@ -1,0 +1,103 @@
+"""Why a step costs more in mid-flow than from rest: the neighbour lists' lengths and a warp's balance.
+
+The CUDA passes over the lists give a thread to each particle slot, in cell order, so a warp (32
+consecutive slots) runs as long as its longest list and its shorter lists' lanes wait. This reads,
+after the steps of a run, each fluid particle's list length (the pairs within re + LIST_SKIN l0 at
+the build), the mean over warps of a warp's longest list, the lanes' efficiency (listed pairs over
+32 x the warps' longest lists) and the walls the recording pass sums (those with fluid among their
+3^d cells). It sets them beside two references that share nothing with the code: the count of a
+cubic lattice's points within the lists' reach (the column at rest is such a lattice) and the
+count a uniform disordered liquid of the same density would have, 4/3 pi (reach / l0)^3 - 1.
+
+Work, not time: the figures are the same on every device (to the rounding of the positions), so
+the CPU gives them for small l0 and CUDA for the production size.
+
+    python3 benchmarks/list_balance.py [--device cpu] [--l0 0.01] [--times 0 0.15 0.3]
+
+Writes benchmarks/results/list_balance_<device>.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import itertools
+import math
+from pathlib import Path
+
+import numpy as np
+import warp as wp
+
+import mpswarp
+from mpswarp.kernels.common import LIST_SKIN
+from accuracy import device_name
+from timing import write_table
+
+RESULTS = Path(__file__).parent / "results"
+WARP_SIZE = 32
+FLUID, WALL = 0, 1
+
+
+def lattice_count(reach: float, dim: int) -> int:
+    """Points of the unit cubic lattice within ``reach`` of a point, the point left out."""
+    k = int(math.floor(reach))
+    return sum(1 for v in itertools.product(range(-k, k + 1), repeat=dim)
+               if any(v) and sum(c * c for c in v) < reach * reach)
+
+
+def balance(sim) -> dict:
+    """List lengths and a warp's balance of the lists the last step recorded."""
+    kind = sim.state.particle_kind.numpy()
+    length = sim.solver.neighbor_grid.list_count.numpy()[: kind.size]
+    fluid = kind == FLUID
+    lists = np.where(fluid, length, 0)
+    pad = (-kind.size) % WARP_SIZE
+    per_warp = np.concatenate([lists, np.zeros(pad, lists.dtype)]).reshape(-1, WARP_SIZE)
+    has_fluid = np.concatenate([fluid, np.zeros(pad, bool)]).reshape(-1, WARP_SIZE).any(axis=1)
+    longest = per_warp.max(axis=1)[has_fluid]
+    walls = kind == WALL
+    return {
+        "mean": float(lists[fluid].mean()), "p95": float(np.percentile(lists[fluid], 95)),
+        "max": int(lists[fluid].max()), "warp_longest": float(longest.mean()),
+        "efficiency": float(lists.sum() / (WARP_SIZE * longest.sum())),
+        "walls_summed": int((walls & (sim.state.particle_n.numpy() > 0.0)).sum()), "walls": int(walls.sum()),
+    }
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--l0", type=float, default=0.01, help="spacing of dam_break_3d [m]")
+    ap.add_argument("--times", type=float, nargs="+", default=[0.0, 0.15, 0.3],
+                    help="simulated times to read the lists at [s] (0: after the first steps, the column at rest)")
+    args = ap.parse_args()
+    wp.config.log_level = wp.LOG_WARNING
+    base = mpswarp.resolve_scene("dam_break_3d")
+    sim = mpswarp.Simulation(dataclasses.replace(base, particle_spacing=args.l0), device=args.device)
+    if not sim.solver.neighbor_list:
+        raise SystemExit("list_balance.py reads the neighbour lists: the scene runs without them")
+    dim = sim.model.dimension
+    reach = sim.model.re / sim.model.l0 + LIST_SKIN
+    width = base.fluid[0].max[0] - base.fluid[0].min[0]
+    lines = [f"# Neighbour lists and a warp's balance: {device_name(sim.device)} ({sim.device.alias})", "",
+             f"dam_break_3d, l0 = {args.l0} m: {sim.particle_count:,} particles, {sim.fluid_count:,} fluid; lists hold "
+             f"the pairs within re + {LIST_SKIN} l0 = {reach:.2f} l0. References: a cubic lattice has "
+             f"{lattice_count(reach, dim)} points within that reach, a uniform disordered liquid of the same density "
+             f"{4.0 / 3.0 * math.pi * reach ** 3 - 1.0:.1f}.", "",
+             "| t [s] | T* | list length, mean | p95 | max | a warp's longest list, mean | lane efficiency | "
+             "walls summed by the recording pass |", "|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    sim.step(2)
+    out = RESULTS / f"list_balance_{sim.device.alias.replace(':', '')}.md"
+    for t in sorted(args.times):
+        if t > sim.time:
+            sim.advance_to(t)
+        b = balance(sim)
+        t_star = sim.time * math.sqrt(2.0 * base.gravity_magnitude / width)
+        lines.append(f"| {sim.time:.3f} | {t_star:.2f} | {b['mean']:.1f} | {b['p95']:.0f} | {b['max']} | "
+                     f"{b['warp_longest']:.1f} | {b['efficiency']:.3f} | {b['walls_summed']:,} of {b['walls']:,} |")
+        write_table(out, lines)
+    print("\n".join(lines))
+
+
+if __name__ == "__main__":
+    main()
