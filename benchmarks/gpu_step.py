@@ -21,7 +21,9 @@ Moyce's experiment (at the scene's dt also with the grid in every pass, a thread
 cells, the other row split, 128 and 64 threads per block and without the padded copies), and a 3D still
 tank's floor pressure at both.
 
-    python3 benchmarks/gpu_step.py --device cuda:0 [--l0 0.0029]
+    python3 benchmarks/gpu_step.py --device cuda:0 [--l0 0.0029] [--quick]
+
+Writes benchmarks/results/gpu_step_<device>.md (``--quick``: gpu_step_<device>_quick.md).
 """
 
 from __future__ import annotations
@@ -117,6 +119,9 @@ def main():
     ap.add_argument("--steps", type=int, default=50)
     ap.add_argument("--flow-time", type=float, default=0.3,
                     help="simulated time of the mid-flow timing of the large dam_break_3d [s]")
+    ap.add_argument("--quick", action="store_true",
+                    help="for little device time (an estimated 3 min): production, without the padded copies and the baseline "
+                         "from rest, the first two in mid-flow with production's breakdown; no other tables")
     args = ap.parse_args()
     wp.config.log_level = wp.LOG_WARNING
     dev = wp.get_device(args.device)
@@ -139,7 +144,7 @@ def main():
     plain = ("production without the padded copies (three loads a candidate)", {},
              lambda sim: sim.solver.set_padded_copies(False))
     baseline = ("baseline (hash, no graph)", dict(grid="hash", use_graph=False), None)
-    variants = [
+    variants = [production, plain, baseline] if args.quick else [
         production,
         (f"production, {other_split} rows per cell across y and z", dict(row_split=other_split), None),
         ("production, 8 slabs per cell (x_bins = 8)", dict(x_bins=8), None),
@@ -171,13 +176,13 @@ def main():
               f"layout, the padded copies and the block size change no result; rows, slabs and the hash grid change the summation "
               f"order: float32 rounding, {abs(x_prod - x_base).max():.2e} m against the baseline).", ""]
 
-    out = RESULTS / f"gpu_step_{dev.alias.replace(':', '')}.md"
+    out = RESULTS / f"gpu_step_{dev.alias.replace(':', '')}{'_quick' if args.quick else ''}.md"
     write_table(out, lines)  # after every table: a run cut short keeps what it measured
 
     # The same size in mid-flow: the table above starts from rest (the column still standing),
     # and a step costs more once the column has collapsed and spread.
     flow_rows = []
-    for variant in (production, plain, other_layout, no_lists, baseline):
+    for variant in (production, plain) if args.quick else (production, plain, other_layout, no_lists, baseline):
         label, kwargs, change = variant
         sim = mpswarp.Simulation(scene, device=dev, **kwargs)
         if change is not None:
@@ -188,17 +193,21 @@ def main():
             flow_breakdown = breakdown(sim)
             flow_sort = sort_ms(sim)
         del sim
-    t_base = flow_rows[-1][1]
+    t_base = None if args.quick else flow_rows[-1][1]  # quick: no baseline (3,400 of its steps take a minute)
     a = base_scene.fluid[0].max[0] - base_scene.fluid[0].min[0]
     t_star = args.flow_time * (2.0 * base_scene.gravity_magnitude / a) ** 0.5
     lines += [f"The same, timed in mid-flow: every variant advanced from rest to t = {args.flow_time:g} s "
               f"(T* = t sqrt(2 g / a) = {t_star:.1f}, the collapsed column spreading along the floor) first:", "",
               "| variant | ms/step | fluid particle-steps/s | ratio to baseline |", "|---|---:|---:|---:|"]
-    lines += [f"| {label} | {t * 1e3:.3f} | {n_fluid / t:.3g} | {t_base / t:.2f} |" for label, t in flow_rows]
+    lines += [f"| {label} | {t * 1e3:.3f} | {n_fluid / t:.3g} | {'-' if t_base is None else f'{t_base / t:.2f}'} |"
+              for label, t in flow_rows]
     lines += [""]
     lines += kernel_table(f"Per-kernel GPU time of one un-captured production step in mid-flow (t = "
                           f"{args.flow_time:g} s), l0 = {args.l0} m:", flow_breakdown, flow_sort)
     write_table(out, lines)
+    if args.quick:
+        print("\n".join(lines))
+        return
     for l0, row_split in ((args.l0, None), (args.l0, other_split)) + tuple((l, None) for l in args.rtf_l0):
         sim = mpswarp.Simulation(dataclasses.replace(base_scene, particle_spacing=l0), device=dev,
                                  row_split=row_split)

@@ -9,10 +9,11 @@ the build), the mean over warps of a warp's longest list, the lanes' efficiency 
 cubic lattice's points within the lists' reach (the column at rest is such a lattice) and the
 count a uniform disordered liquid of the same density would have, 4/3 pi (reach / l0)^3 - 1.
 
-Work, not time: the figures are the same on every device (to the rounding of the positions), so
-the CPU gives them for small l0 and CUDA for the production size.
+Work, not time: with CUDA's particle layout at each size (the split layout from
+CUDA_SPLIT_MIN_PARTICLES on) the figures are the same on every device, to the rounding of the
+positions, so the CPU gives them for small l0 and CUDA for the production size.
 
-    python3 benchmarks/list_balance.py [--device cpu] [--l0 0.01] [--times 0 0.15 0.3]
+    python3 benchmarks/list_balance.py [--device cpu] [--l0 0.01 0.005] [--times 0 0.15 0.3]
 
 Writes benchmarks/results/list_balance_<device>.md.
 """
@@ -30,6 +31,8 @@ import warp as wp
 
 import mpswarp
 from mpswarp.kernels.common import LIST_SKIN
+from mpswarp.particles import count_particles
+from mpswarp.solver import CUDA_SPLIT_MIN_PARTICLES
 from accuracy import device_name
 from timing import write_table
 
@@ -64,38 +67,50 @@ def balance(sim) -> dict:
     }
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--device", default="cpu")
-    ap.add_argument("--l0", type=float, default=0.01, help="spacing of dam_break_3d [m]")
-    ap.add_argument("--times", type=float, nargs="+", default=[0.0, 0.15, 0.3],
-                    help="simulated times to read the lists at [s] (0: after the first steps, the column at rest)")
-    args = ap.parse_args()
-    wp.config.log_level = wp.LOG_WARNING
+def table(device: str, l0: float, times: list[float]) -> list[str]:
+    """The lines of one spacing's table, the lists read at each of ``times``."""
     base = mpswarp.resolve_scene("dam_break_3d")
-    sim = mpswarp.Simulation(dataclasses.replace(base, particle_spacing=args.l0), device=args.device)
+    scene = dataclasses.replace(base, particle_spacing=l0)
+    # CUDA's layout at this size on every device: a warp's slots then hold the same particles
+    split = count_particles(scene).total >= CUDA_SPLIT_MIN_PARTICLES
+    sim = mpswarp.Simulation(scene, device=device, split_layout=split)
     if not sim.solver.neighbor_list:
         raise SystemExit("list_balance.py reads the neighbour lists: the scene runs without them")
-    dim = sim.model.dimension
     reach = sim.model.re / sim.model.l0 + LIST_SKIN
     width = base.fluid[0].max[0] - base.fluid[0].min[0]
-    lines = [f"# Neighbour lists and a warp's balance: {device_name(sim.device)} ({sim.device.alias})", "",
-             f"dam_break_3d, l0 = {args.l0} m: {sim.particle_count:,} particles, {sim.fluid_count:,} fluid; lists hold "
+    lines = [f"dam_break_3d, l0 = {l0} m: {sim.particle_count:,} particles, {sim.fluid_count:,} fluid; lists hold "
              f"the pairs within re + {LIST_SKIN} l0 = {reach:.2f} l0. References: a cubic lattice has "
-             f"{lattice_count(reach, dim)} points within that reach, a uniform disordered liquid of the same density "
-             f"{4.0 / 3.0 * math.pi * reach ** 3 - 1.0:.1f}.", "",
+             f"{lattice_count(reach, sim.model.dimension)} points within that reach, a uniform disordered liquid of "
+             f"the same density {4.0 / 3.0 * math.pi * reach ** 3 - 1.0:.1f}. Layout: CUDA's at this size, "
+             f"{'the split one (fluid slots first)' if split else 'every particle sorted (fluid and walls in cell order)'}.",
+             "",
              "| t [s] | T* | list length, mean | p95 | max | a warp's longest list, mean | lane efficiency | "
              "walls summed by the recording pass |", "|---:|---:|---:|---:|---:|---:|---:|---:|"]
     sim.step(2)
-    out = RESULTS / f"list_balance_{sim.device.alias.replace(':', '')}.md"
-    for t in sorted(args.times):
+    for t in sorted(times):
         if t > sim.time:
             sim.advance_to(t)
         b = balance(sim)
         t_star = sim.time * math.sqrt(2.0 * base.gravity_magnitude / width)
         lines.append(f"| {sim.time:.3f} | {t_star:.2f} | {b['mean']:.1f} | {b['p95']:.0f} | {b['max']} | "
                      f"{b['warp_longest']:.1f} | {b['efficiency']:.3f} | {b['walls_summed']:,} of {b['walls']:,} |")
-        write_table(out, lines)
+    return lines + [""]
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--l0", type=float, nargs="+", default=[0.01], help="spacings of dam_break_3d [m], a table each")
+    ap.add_argument("--times", type=float, nargs="+", default=[0.0, 0.15, 0.3],
+                    help="simulated times to read the lists at [s] (0: after the first steps, the column at rest)")
+    args = ap.parse_args()
+    wp.config.log_level = wp.LOG_WARNING
+    dev = wp.get_device(args.device)
+    lines = [f"# Neighbour lists and a warp's balance: {device_name(dev)} ({dev.alias})", ""]
+    out = RESULTS / f"list_balance_{dev.alias.replace(':', '')}.md"
+    for l0 in args.l0:
+        lines += table(args.device, l0, args.times)
+        write_table(out, lines)  # after every table: a run cut short keeps what it measured
     print("\n".join(lines))
 
 
