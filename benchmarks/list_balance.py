@@ -5,7 +5,7 @@ consecutive slots) runs as long as its longest list and its shorter lists' lanes
 after the steps of a run, each fluid particle's list length (the pairs within re + LIST_SKIN l0 at
 the build), the mean over warps of a warp's longest list, the lanes' efficiency (listed pairs over
 32 x the warps' longest lists) and the walls the recording pass sums (those with fluid among their
-3^d cells). It sets them beside two references that share nothing with the code: the count of a
+3^d cells). It sets them beside two references that share nothing with the kernels: the count of a
 cubic lattice's points within the lists' reach (the column at rest is such a lattice) and the
 count a uniform disordered liquid of the same density would have, 4/3 pi (reach / l0)^3 - 1.
 
@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import itertools
 import math
 from pathlib import Path
 
@@ -31,21 +30,14 @@ import warp as wp
 
 import mpswarp
 from mpswarp.kernels.common import LIST_SKIN
-from mpswarp.particles import count_particles
+from mpswarp.model import lattice_sites_within
+from mpswarp.particles import FLUID, WALL, count_particles
 from mpswarp.solver import CUDA_SPLIT_MIN_PARTICLES
 from accuracy import device_name
 from timing import write_table
 
 RESULTS = Path(__file__).parent / "results"
 WARP_SIZE = 32
-FLUID, WALL = 0, 1
-
-
-def lattice_count(reach: float, dim: int) -> int:
-    """Points of the unit cubic lattice within ``reach`` of a point, the point left out."""
-    k = int(math.floor(reach))
-    return sum(1 for v in itertools.product(range(-k, k + 1), repeat=dim)
-               if any(v) and sum(c * c for c in v) < reach * reach)
 
 
 def balance(sim) -> dict:
@@ -80,7 +72,7 @@ def table(device: str, l0: float, times: list[float]) -> list[str]:
     width = base.fluid[0].max[0] - base.fluid[0].min[0]
     lines = [f"dam_break_3d, l0 = {l0} m: {sim.particle_count:,} particles, {sim.fluid_count:,} fluid; lists hold "
              f"the pairs within re + {LIST_SKIN} l0 = {reach:.2f} l0. References: a cubic lattice has "
-             f"{lattice_count(reach, sim.model.dimension)} points within that reach, a uniform disordered liquid of "
+             f"{lattice_sites_within(sim.model.dimension, reach)} points within that reach, a uniform disordered liquid of "
              f"the same density {4.0 / 3.0 * math.pi * reach ** 3 - 1.0:.1f}. Layout: CUDA's at this size, "
              f"{'the split one (fluid slots first)' if split else 'every particle sorted (fluid and walls in cell order)'}.",
              "",
