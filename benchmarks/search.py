@@ -4,7 +4,10 @@ For dam_break_2d and dam_break_3d at several resolutions this measures, per vari
 ms per step (median of repeats after warm-up, device synchronised), fluid particle-steps per
 second, the time to reach a fixed simulated time (ms/step x steps), and peak memory (Warp's CUDA
 mempool high-water mark, host peak RSS). Each configuration runs in its own process so that its
-peak memory is its own. Every figure is printed with the device name.
+peak memory is its own. Every figure is printed with the device name. On the CPU the whole plan
+runs three times by default (``--rounds``), every other round in reverse order, and each row is
+the median round: a shared machine's slow stretches, which last tens of seconds, then fall on
+different configurations each round instead of skewing one row of the table.
 
     python3 benchmarks/search.py --device cpu --quick
     python3 benchmarks/search.py --device cuda:0
@@ -22,6 +25,7 @@ import json
 import math
 import os
 import resource
+import statistics
 import subprocess
 import sys
 from pathlib import Path
@@ -59,7 +63,8 @@ def measure(name, resolution, search, grid, device, graph, steps, repeats) -> di
     ms = seconds_per_step(sim, steps, repeats) * 1e3
     pool = wp.get_mempool_used_mem_high(sim.device) if sim.device.is_cuda and wp.is_mempool_enabled(sim.device) else 0
     return {
-        "scene": name, "device": sim.device.alias, "device_name": device_name(sim.device), "search": search,
+        "scene": name, "device": sim.device.alias, "device_name": device_name(sim.device), "warp": wp.__version__,
+        "search": search,
         "grid": "-" if search == "all-pairs" else grid, "graph": bool(sim.use_graph),
         "particles": sim.particle_count, "fluid": sim.fluid_count, "l0": sim.model.l0, "dt": sim.dt,
         "x_bins": sim.model.x_bins, "row_split": sim.model.row_split, "neighbor_list": sim.solver.neighbor_list,
@@ -93,6 +98,9 @@ def main() -> None:
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--quick", action="store_true", help="fewer resolutions and steps")
     ap.add_argument("--no-graph", action="store_true", help="launch kernels one by one on CUDA")
+    ap.add_argument("--rounds", type=int, default=None,
+                    help="run the whole plan this many times and take each configuration's median over "
+                         "the rounds (default: 3 on the CPU, 1 on CUDA)")
     ap.add_argument("--one", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.one:
@@ -100,30 +108,56 @@ def main() -> None:
         return
     import mpswarp
 
-    rows = []
-    RESULTS.mkdir(parents=True, exist_ok=True)
-    tag = args.device.replace(":", "")
+    cuda = args.device.startswith("cuda")
+    rounds = args.rounds if args.rounds is not None else (1 if cuda else 3)
+    if rounds < 1:
+        ap.error("--rounds must be at least 1")
+    jobs = []
     for name, r, search, grid, pairs_max in plan(args.device, args.quick):
         counts = mpswarp.count_particles(scene_at(name, r))
         if search == "all-pairs" and counts.total > pairs_max:
             continue
         steps = 20 if args.quick or counts.total > 200_000 else 50
-        if not args.device.startswith("cuda"):
+        if not cuda:
             steps = max(3, min(steps, int(2e6 / counts.total)))
-        job = dict(name=name, resolution=r, search=search, grid=grid, device=args.device,
-                   graph=not args.no_graph, steps=steps, repeats=3 if args.quick else 5)
-        out = subprocess.run([sys.executable, __file__, "--one", json.dumps(job)], capture_output=True, text=True)
-        if out.returncode != 0:
-            print(f"FAILED {job}: {out.stderr.strip().splitlines()[-1] if out.stderr else ''}", flush=True)
-            continue
-        row = json.loads(out.stdout.strip().splitlines()[-1])
-        rows.append(row)
-        print(f"{row['device_name']:>24s} {name:13s} {row['particles']:>9,d} p ({row['fluid']:>9,d} fluid) "
-              f"{search:13s} {row['grid']:7s} {row['ms_per_step']:9.3f} ms/step "
-              f"{row['fluid_steps_per_s']:10.3g} fluid-steps/s  to {FIXED_TIME:g} s: {row['time_to_fixed_s']:8.2f} s  "
-              f"dev {row['device_peak_MiB']:7.1f} MiB  host {row['host_peak_MiB']:7.1f} MiB", flush=True)
-        write(rows, tag, plot=False)  # tables so far: a run cut short keeps what it measured
-    write(rows, tag)
+        jobs.append(dict(name=name, resolution=r, search=search, grid=grid, device=args.device,
+                         graph=not args.no_graph, steps=steps, repeats=3 if args.quick else 5))
+    RESULTS.mkdir(parents=True, exist_ok=True)
+    tag = args.device.replace(":", "")
+    runs = [[] for _ in jobs]  # each configuration's rows, one per round that finished
+    for k in range(rounds):
+        # every other round in reverse, so that no configuration always runs at the same point of
+        # a round: a slow stretch of a shared machine then falls on different ones each time
+        order = range(len(jobs)) if k % 2 == 0 else reversed(range(len(jobs)))
+        for i in order:
+            job = jobs[i]
+            out = subprocess.run([sys.executable, __file__, "--one", json.dumps(job)], capture_output=True, text=True)
+            if out.returncode != 0:
+                print(f"FAILED {job}: {out.stderr.strip().splitlines()[-1] if out.stderr else ''}", flush=True)
+                continue
+            row = json.loads(out.stdout.strip().splitlines()[-1])
+            runs[i].append(row)
+            print(f"round {k + 1}/{rounds} {row['device_name']:>24s} {row['scene']:13s} {row['particles']:>9,d} p "
+                  f"({row['fluid']:>9,d} fluid) {row['search']:13s} {row['grid']:7s} {row['ms_per_step']:9.3f} ms/step "
+                  f"{row['fluid_steps_per_s']:10.3g} fluid-steps/s  to {FIXED_TIME:g} s: {row['time_to_fixed_s']:8.2f} s  "
+                  f"dev {row['device_peak_MiB']:7.1f} MiB  host {row['host_peak_MiB']:7.1f} MiB", flush=True)
+            # tables so far: a run cut short keeps what it measured
+            write([combine(rs) for rs in runs if rs], tag, plot=False)
+    write([combine(rs) for rs in runs if rs], tag)
+
+
+def combine(rows: list[dict]) -> dict:
+    """One configuration's rounds as one row: the median round's ms per step (and the figures
+    that follow from it), the rounds' fastest and slowest, and the largest peak memory."""
+    ms = sorted(r["ms_per_step"] for r in rows)
+    mid = statistics.median(ms)
+    out = dict(rows[0])
+    out.update(ms_per_step=mid, fluid_steps_per_s=out["fluid"] / (mid * 1e-3),
+               time_to_fixed_s=mid * 1e-3 * math.ceil(FIXED_TIME / out["dt"]),
+               rounds=len(ms), ms_min=ms[0], ms_max=ms[-1],
+               device_peak_MiB=max(r["device_peak_MiB"] for r in rows),
+               host_peak_MiB=max(r["host_peak_MiB"] for r in rows))
+    return out
 
 
 def write(rows, tag, plot=True):
@@ -135,14 +169,20 @@ def write(rows, tag, plot=True):
         w.writeheader()
         w.writerows(rows)
     os.replace(csv_path.with_suffix(".tmp"), csv_path)
-    lines = [f"# Neighbour search: {rows[0]['device_name']} ({rows[0]['device']})", "",
-             f"Median of repeats after warm-up; time to {FIXED_TIME:g} s of simulated time = ms/step x steps.", "",
-             "| scene | particles | fluid | search | grid | ms/step | fluid particle-steps/s | "
-             f"time to {FIXED_TIME:g} s [s] | device peak [MiB] | host peak RSS [MiB] |",
-             "|---|---:|---:|---|---|---:|---:|---:|---:|---:|"]
+    rounds = max(r["rounds"] for r in rows)
+    spread = rounds > 1
+    lines = [f"# Neighbour search: {rows[0]['device_name']} ({rows[0]['device']}), Warp {rows[0]['warp']}", "",
+             f"Median of repeats after warm-up; time to {FIXED_TIME:g} s of simulated time = ms/step x steps."
+             + (f" Each configuration ran in {rounds} rounds of the whole plan (every other one in reverse "
+                "order); ms/step is the median round's, beside the rounds' fastest and slowest." if spread else ""),
+             "",
+             "| scene | particles | fluid | search | grid | ms/step | " + ("rounds' range | " if spread else "")
+             + f"fluid particle-steps/s | time to {FIXED_TIME:g} s [s] | device peak [MiB] | host peak RSS [MiB] |",
+             "|---|---:|---:|---|---|---:|" + ("---:|" if spread else "") + "---:|---:|---:|---:|"]
     for r in rows:
+        rng = f"{r['ms_min']:.3f}-{r['ms_max']:.3f} | " if spread else ""
         lines.append(f"| {r['scene']} | {r['particles']:,} | {r['fluid']:,} | {r['search']} | {r['grid']} | "
-                     f"{r['ms_per_step']:.3f} | {r['fluid_steps_per_s']:.3g} | {r['time_to_fixed_s']:.2f} | "
+                     f"{r['ms_per_step']:.3f} | {rng}{r['fluid_steps_per_s']:.3g} | {r['time_to_fixed_s']:.2f} | "
                      f"{r['device_peak_MiB']:.1f} | {r['host_peak_MiB']:.0f} |")
     md_path = RESULTS / f"search_{tag}.md"
     md_tmp = md_path.with_name(md_path.name + ".tmp")
