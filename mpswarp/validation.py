@@ -122,14 +122,16 @@ def front_errors(z_sim, z_ref) -> FrontErrors:
 # -- still tank ---------------------------------------------------------------------------
 
 
-def _between(x: np.ndarray, x_range) -> np.ndarray:
-    if x_range is None:
-        return np.ones(len(x), dtype=bool)
-    return (x[:, 0] > x_range[0]) & (x[:, 0] < x_range[1])
+def _between(x: np.ndarray, x_range, z_range=None) -> np.ndarray:
+    use = np.ones(len(x), dtype=bool)
+    for axis, bounds in ((0, x_range), (2, z_range)):
+        if bounds is not None:
+            use &= (x[:, axis] > bounds[0]) & (x[:, axis] < bounds[1])
+    return use
 
 
 def bottom_pressure(positions: np.ndarray, pressures: np.ndarray, floor: float, l0: float,
-                    re: float, x_range=None) -> tuple[float, float]:
+                    re: float, x_range=None, z_range=None) -> tuple[float, float]:
     """The pressure on the floor from a straight-line fit P(y) = P_floor + slope (y - floor) [Pa].
 
     Single particles' pressures alternate from layer to layer (a mode the MPS gradient does not
@@ -144,13 +146,14 @@ def bottom_pressure(positions: np.ndarray, pressures: np.ndarray, floor: float, 
         l0: Particle spacing [m].
         re: Effective radius [m].
         x_range: (x_min, x_max) of the particles to use, to keep off the side walls; None: all.
+        z_range: The same across z (3D: the tank's other pair of side walls); None: all.
 
     Returns:
         (P_floor [Pa], slope [Pa/m]); hydrostatic water gives (rho g H, -rho g).
     """
     y = positions[:, 1]
     top = y.max() + 0.5 * l0
-    use = _between(positions, x_range) & (y < top - re - 0.5 * l0)
+    use = _between(positions, x_range, z_range) & (y < top - re - 0.5 * l0)
     if np.count_nonzero(use) < 2:
         raise ValueError("too few particles below the free surface to fit a pressure profile")
     slope, p_floor = np.polyfit(y[use] - floor, pressures[use], 1)
@@ -158,14 +161,14 @@ def bottom_pressure(positions: np.ndarray, pressures: np.ndarray, floor: float, 
 
 
 def floor_band_pressure(positions: np.ndarray, pressures: np.ndarray, floor: float, band: float,
-                        density: float, gravity: float, x_range=None) -> float:
+                        density: float, gravity: float, x_range=None, z_range=None) -> float:
     """Mean pressure of the particles within ``band`` of the floor, each carried down to it [Pa].
 
     P_i + rho g (y_i - floor), averaged: what a pressure sensor of height ``band`` on the floor
     reads. Less steady than :func:`bottom_pressure`, and it shows the layer next to the wall.
     """
     y = positions[:, 1] - floor
-    use = _between(positions, x_range) & (y < band)
+    use = _between(positions, x_range, z_range) & (y < band)
     if not np.any(use):
         raise ValueError("no fluid particle within the floor band")
     return float(np.mean(pressures[use] + density * gravity * y[use]))
@@ -210,11 +213,13 @@ class HydrostaticHistory:
 def hydrostatic_history(sim, end_time: float, interval: float, start_time: float = 0.0) -> HydrostaticHistory:
     """Advance ``sim`` (a still tank) to ``end_time``, sampling every ``interval`` from ``start_time``.
 
-    The floor is the tank's; the fit and the floor band keep re away from the side walls.
+    The floor is the tank's; the fit and the floor band keep re away from the side walls (in 3D
+    from both pairs of them, across x and across z).
     """
     scene, m = sim.scene, sim.model
     floor = scene.tank.min[1]
     x_range = (scene.tank.min[0] + m.re, scene.tank.max[0] - m.re)
+    z_range = (scene.tank.min[2] + m.re, scene.tank.max[2] - m.re) if m.dimension == 3 else None
     g, rho = scene.gravity_magnitude, scene.physics.density
     mass = rho * m.l0**m.dimension
     names = HydrostaticHistory.__dataclass_fields__
@@ -225,12 +230,12 @@ def hydrostatic_history(sim, end_time: float, interval: float, start_time: float
         sim.advance_to(t)
         x, u, p = sim.fluid_positions(), sim.fluid_velocities(), sim.fluid_pressures()
         n = sim.fluid_number_densities() / m.n0
-        bottom, slope = bottom_pressure(x, p, floor, m.l0, m.re, x_range)
+        bottom, slope = bottom_pressure(x, p, floor, m.l0, m.re, x_range, z_range)
         speed2 = (u * u).sum(axis=1)
         rows["time"].append(sim.time)
         rows["bottom"].append(bottom)
         rows["slope"].append(slope)
-        rows["floor_band"].append(floor_band_pressure(x, p, floor, m.re, rho, g, x_range))
+        rows["floor_band"].append(floor_band_pressure(x, p, floor, m.re, rho, g, x_range, z_range))
         rows["level"].append(free_surface_level(x, m.l0))
         rows["speed_rms"].append(math.sqrt(speed2.mean()))
         rows["speed_max"].append(math.sqrt(speed2.max()))

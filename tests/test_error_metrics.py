@@ -64,6 +64,29 @@ def test_hydrostatic_metrics_on_an_exact_field():
     assert validation.free_surface_level(x, l0) == pytest.approx(h)
 
 
+def test_hydrostatic_metrics_keep_off_both_pairs_of_side_walls_in_3d():
+    """A 3D tank whose particles within re of the z walls read 10 % low: with z_range the fit and
+    the floor band see only the interior's exact field; across x alone they do not."""
+    rho, g, h, l0, width = 1000.0, 9.8, 0.48, 0.02, 0.2
+    re = 2.1 * l0
+    xy = lattice(width, h, l0)
+    zs = (np.arange(round(width / l0)) + 0.5) * l0
+    x = np.column_stack([np.repeat(xy, len(zs), axis=0), np.tile(zs, len(xy))])
+    p = rho * g * (h - x[:, 1])
+    p[x[:, 1] > h - l0] = 0.0
+    near_z_wall = (x[:, 2] < re) | (x[:, 2] > width - re)
+    p[near_z_wall] *= 0.9
+    inner = (re, width - re)
+    bottom, slope = validation.bottom_pressure(x, p, 0.0, l0, re, inner, inner)
+    assert bottom == pytest.approx(rho * g * h, rel=1e-9)
+    assert slope == pytest.approx(-rho * g, rel=1e-9)
+    band = validation.floor_band_pressure(x, p, 0.0, re, rho, g, inner, inner)
+    assert band == pytest.approx(rho * g * h, rel=1e-9)
+    # across x alone the disturbed particles are in: 4 of the 10 columns across z read 10 % low
+    bottom_x, _ = validation.bottom_pressure(x, p, 0.0, l0, re, inner)
+    assert bottom_x == pytest.approx(rho * g * h * (1 - 0.1 * 4 / 10), rel=1e-9)
+
+
 def test_hydrostatic_errors_average_after_settling():
     t = np.linspace(0.0, 2.0, 101)
     ref = 1000.0 * 9.8 * 0.48
