@@ -41,6 +41,7 @@ from accuracy import MARTIN_MOYCE, T_STAR_MAX
 from mpswarp import validation
 from mpswarp.particles import count_particles
 from mpswarp.solver import CUDA_SPLIT_MIN_PARTICLES
+from tank3d import still_tank_3d
 from timing import seconds_per_step, write_table
 
 RESULTS = Path(__file__).parent / "results"
@@ -87,27 +88,6 @@ def sort_ms(sim, repeats=20):
         wp.synchronize_event(end)
         times.append(wp.get_event_elapsed_time(start, end))
     return statistics.median(times)
-
-
-def still_tank_3d(dev, l0, settle=2.0, end=4.0):
-    """hydrostatic_3d (0.48 m deep) at the scene's c dt / l0 and at 0.8: floor pressure against
-    rho g H after ``settle`` s, averaged to ``end`` s, with its noise and the residual speed."""
-    base = mpswarp.resolve_scene("hydrostatic_3d")
-    depth = base.fluid[0].max[1] - base.fluid[0].min[1]
-    rho, g = base.physics.density, base.gravity_magnitude
-    lines = [f"Still tank in 3D (hydrostatic_3d, l0 = {l0} m, {depth} m deep), floor pressure averaged over "
-             f"{settle:g} to {end:g} s against rho g H = {rho * g * depth:,.0f} Pa:", "",
-             "| c dt / l0 | particles | floor error | floor noise (std / rho g H) | RMS speed / sqrt(2 g H) |",
-             "|---:|---:|---:|---:|---:|"]
-    for courant in (base.numerics.courant_sound, 0.8):
-        scene = dataclasses.replace(base, particle_spacing=l0,
-                                    numerics=dataclasses.replace(base.numerics, courant_sound=courant))
-        sim = mpswarp.Simulation(scene, device=dev)
-        err = validation.hydrostatic_errors(validation.hydrostatic_history(sim, end, 0.02), depth, rho, g, settle)
-        lines.append(f"| {courant:g} | {sim.particle_count:,} | {err.bottom:+.4f} | {err.noise:.4f} | "
-                     f"{err.speed_rms:.2e} |")
-        del sim
-    return lines + [""]
 
 
 def main():
@@ -264,7 +244,7 @@ def main():
             write_table(out, lines)
     lines += ["", "same*: to float32 rounding (the lists, lanes, block size and padded copies change no result; "
               "rows change the summation order only).", ""]
-    lines += still_tank_3d(dev, args.rtf_l0[0])
+    lines += still_tank_3d(dev, [args.rtf_l0[0]])
     write_table(out, lines)
     print("\n".join(lines))
 

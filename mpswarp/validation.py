@@ -220,6 +220,12 @@ def hydrostatic_history(sim, end_time: float, interval: float, start_time: float
     floor = scene.tank.min[1]
     x_range = (scene.tank.min[0] + m.re, scene.tank.max[0] - m.re)
     z_range = (scene.tank.min[2] + m.re, scene.tank.max[2] - m.re) if m.dimension == 3 else None
+    for axis, bounds in (("x", x_range), ("z", z_range)):
+        if bounds is not None and bounds[1] - bounds[0] < 2 * m.l0:
+            raise ValueError(
+                f"the tank is too narrow across {axis} for the still-tank metrics: keeping re = {m.re:.4g} m "
+                f"off each side wall leaves {max(bounds[1] - bounds[0], 0.0):.4g} m, under 2 l0 = {2 * m.l0:.4g} m; "
+                "use a smaller particle spacing or a wider tank")
     g, rho = scene.gravity_magnitude, scene.physics.density
     mass = rho * m.l0**m.dimension
     names = HydrostaticHistory.__dataclass_fields__

@@ -87,6 +87,19 @@ def test_hydrostatic_metrics_keep_off_both_pairs_of_side_walls_in_3d():
     assert bottom_x == pytest.approx(rho * g * h * (1 - 0.1 * 4 / 10), rel=1e-9)
 
 
+def test_hydrostatic_history_refuses_a_tank_too_narrow_to_read():
+    """hydrostatic_3d at l0 = 0.04 m: re = 0.084 m off each z wall of the 0.2 m tank leaves
+    0.032 m, under 2 l0: a clear error, not a fit through one column."""
+    import dataclasses
+
+    import mpswarp
+
+    scene = dataclasses.replace(mpswarp.resolve_scene("hydrostatic_3d"), particle_spacing=0.04)
+    sim = mpswarp.Simulation(scene, device="cpu")
+    with pytest.raises(ValueError, match="too narrow across x .*0.032 m"):
+        validation.hydrostatic_history(sim, 0.0, 0.02)
+
+
 def test_hydrostatic_errors_average_after_settling():
     t = np.linspace(0.0, 2.0, 101)
     ref = 1000.0 * 9.8 * 0.48
