@@ -49,6 +49,13 @@ def scene_at(name: str, resolution: float):
     return dataclasses.replace(s, particle_spacing=l0)
 
 
+def per_step(fluid: int, dt: float, ms: float) -> dict:
+    """The figures that follow from ms per step: fluid particle-steps per second and the time to
+    FIXED_TIME of simulated time."""
+    return {"ms_per_step": ms, "fluid_steps_per_s": fluid / (ms * 1e-3),
+            "time_to_fixed_s": ms * 1e-3 * math.ceil(FIXED_TIME / dt)}
+
+
 def measure(name, resolution, search, grid, device, graph, steps, repeats) -> dict:
     """One configuration, in this process."""
     import warp as wp
@@ -70,8 +77,7 @@ def measure(name, resolution, search, grid, device, graph, steps, repeats) -> di
         "x_bins": sim.model.x_bins, "row_split": sim.model.row_split, "neighbor_list": sim.solver.neighbor_list,
         "particle_lanes": sim.solver.neighbor_grid.particle_lanes,
         "workers": sim.solver.workers,
-        "ms_per_step": ms, "fluid_steps_per_s": sim.fluid_count / (ms * 1e-3),
-        "time_to_fixed_s": ms * 1e-3 * math.ceil(FIXED_TIME / sim.dt),
+        **per_step(sim.fluid_count, sim.dt, ms),
         "device_peak_MiB": pool / 2**20,
         "host_peak_MiB": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
     }
@@ -152,9 +158,7 @@ def combine(rows: list[dict]) -> dict:
     ms = sorted(r["ms_per_step"] for r in rows)
     mid = statistics.median(ms)
     out = dict(rows[0])
-    out.update(ms_per_step=mid, fluid_steps_per_s=out["fluid"] / (mid * 1e-3),
-               time_to_fixed_s=mid * 1e-3 * math.ceil(FIXED_TIME / out["dt"]),
-               rounds=len(ms), ms_min=ms[0], ms_max=ms[-1],
+    out.update(per_step(out["fluid"], out["dt"], mid), rounds=len(ms), ms_min=ms[0], ms_max=ms[-1],
                device_peak_MiB=max(r["device_peak_MiB"] for r in rows),
                host_peak_MiB=max(r["host_peak_MiB"] for r in rows))
     return out

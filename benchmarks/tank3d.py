@@ -28,19 +28,18 @@ from pathlib import Path
 import warp as wp
 
 import mpswarp
-from accuracy import device_name
+from accuracy import SAMPLE_INTERVAL, device_name
 from mpswarp import validation
 from timing import write_table
 
 RESULTS = Path(__file__).parent / "results"
-SAMPLE_INTERVAL = 0.02  # [s]
 
 
 def still_tank_3d(dev, spacings, gradients=("symmetric",), courants=(None, 0.8), settle=2.0, end=4.0) -> list[str]:
     """The table's lines (markdown) for every spacing x gradient form x c dt / l0 (None: the
     scene's own)."""
     base = mpswarp.resolve_scene("hydrostatic_3d")
-    depth = base.fluid[0].max[1] - base.fluid[0].min[1]
+    depth = base.fluid_height
     rho, g = base.physics.density, base.gravity_magnitude
     lines = [f"Still tank in 3D (hydrostatic_3d, {depth} m deep) on {device_name(dev)}: sampled every "
              f"{SAMPLE_INTERVAL:g} s from {settle:g} to {end:g} s, against rho g H = {rho * g * depth:,.0f} Pa "

@@ -88,8 +88,9 @@ def test_hydrostatic_metrics_keep_off_both_pairs_of_side_walls_in_3d():
 
 
 def test_hydrostatic_history_refuses_a_tank_too_narrow_to_read():
-    """hydrostatic_3d at l0 = 0.04 m: re = 0.084 m off each z wall of the 0.2 m tank leaves
-    0.032 m, under 2 l0: a clear error, not a fit through one column."""
+    """hydrostatic_3d at l0 = 0.04 m: re = 0.084 m off each side wall of the 0.2 x 0.2 m tank
+    leaves 0.032 m, under 2 l0 (across x, checked first, as across z): a clear error, not a fit
+    through one column."""
     import dataclasses
 
     import mpswarp
