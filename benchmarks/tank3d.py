@@ -13,7 +13,7 @@ keep re off all four side walls) and reads, against rho g H = 4,704 Pa and rho g
 
 beside the wall time per simulated second (stepping and the metric reads; kernels compiled first).
 
-    python3 benchmarks/tank3d.py [--device cpu] [--l0 0.02 0.0133] [--gradient symmetric pmin] [--courant 0.4 0.8]
+    python3 benchmarks/tank3d.py [--device cpu] [--l0 0.02 0.01] [--gradient symmetric pmin] [--courant 0.4 0.8]
 
 Writes benchmarks/results/tank3d_<device>.md.
 """
@@ -48,27 +48,28 @@ def still_tank_3d(dev, spacings, gradients=("symmetric",), courants=(None, 0.8),
              "| l0 [m] | gradient | c dt / l0 | particles | fluid | floor | slope | floor band | noise | "
              "RMS speed / sqrt(2 g H) | wall s per simulated s |",
              "|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
-    for l0 in spacings:
-        for gradient in gradients:
-            for courant in courants:
-                courant = base.numerics.courant_sound if courant is None else courant
-                scene = dataclasses.replace(
-                    base, particle_spacing=l0,
-                    physics=dataclasses.replace(base.physics, pressure_gradient=gradient),
-                    numerics=dataclasses.replace(base.numerics, courant_sound=courant)).validate()
-                sim = mpswarp.Simulation(scene, device=dev)
-                sim.step(2)  # compile and, on CUDA, capture before the clock starts
-                wp.synchronize_device(sim.device)
-                t0 = time.perf_counter()
-                hist = validation.hydrostatic_history(sim, end, SAMPLE_INTERVAL)
-                wp.synchronize_device(sim.device)
-                wall = time.perf_counter() - t0
-                err = validation.hydrostatic_errors(hist, depth, rho, g, settle)
-                lines.append(f"| {l0:g} | {gradient} | {courant:g} | {sim.particle_count:,} | {sim.fluid_count:,} | "
-                             f"{err.bottom:+.2%} | {err.slope:+.2%} | {err.floor_band:+.2%} | {err.noise:.2%} | "
-                             f"{err.speed_rms:.2e} | {wall / end:.3g} |")
-                print(lines[-1], flush=True)
-                del sim
+    # every scene checked before the first runs (a spacing that does not divide the tank fails
+    # now, not after the spacings before it have run)
+    scenes = [dataclasses.replace(
+        base, particle_spacing=l0, physics=dataclasses.replace(base.physics, pressure_gradient=gradient),
+        numerics=dataclasses.replace(base.numerics, courant_sound=base.numerics.courant_sound if courant is None
+                                     else courant)).validate()
+        for l0 in spacings for gradient in gradients for courant in courants]
+    for scene in scenes:
+        sim = mpswarp.Simulation(scene, device=dev)
+        sim.step(2)  # compile and, on CUDA, capture before the clock starts
+        wp.synchronize_device(sim.device)
+        t0 = time.perf_counter()
+        hist = validation.hydrostatic_history(sim, end, SAMPLE_INTERVAL)
+        wp.synchronize_device(sim.device)
+        wall = time.perf_counter() - t0
+        err = validation.hydrostatic_errors(hist, depth, rho, g, settle)
+        lines.append(f"| {scene.particle_spacing:g} | {scene.physics.pressure_gradient} | "
+                     f"{scene.numerics.courant_sound:g} | {sim.particle_count:,} | {sim.fluid_count:,} | "
+                     f"{err.bottom:+.2%} | {err.slope:+.2%} | {err.floor_band:+.2%} | {err.noise:.2%} | "
+                     f"{err.speed_rms:.2e} | {wall / end:.3g} |")
+        print(lines[-1], flush=True)
+        del sim
     return lines + [""]
 
 

@@ -46,8 +46,14 @@ def sync_header(members: int) -> int:
 # A wait gives up after about this many time-stamp counter ticks (x86; ~2-3 min at 3-4 GHz) or
 # spins (elsewhere): a guard against a thread that never comes, which the solver's error
 # handling prevents (it releases every barrier when a thread fails).
-SPIN_LIMIT_TICKS = 1 << 39
-SPIN_LIMIT_SPINS = 1 << 34
+SPIN_LIMIT_TICKS = wp.constant(wp.int64(1 << 39))  # int64 constants: a plain int would be declared int32
+SPIN_LIMIT_SPINS = wp.constant(wp.int64(1 << 34))
+# After this many ticks (~20 us at 3 GHz) or spins, a wait also yields its core at every check
+# (Linux): the thread it waits for may be the one the core could run. With more runnable threads
+# than cores (two simulations at once, or any other busy process) a pure spin would hold the core
+# for the rest of its time slice, and a 2-core step of 3 ms took 15 to 28 ms.
+YIELD_AFTER_TICKS = wp.constant(wp.int64(1 << 16))
+YIELD_AFTER_SPINS = wp.constant(wp.int64(1 << 12))
 
 
 @wp.struct
@@ -75,8 +81,10 @@ return 0;
 int* counters = sync.data;
 #if defined(__x86_64__) || defined(__i386__)
 unsigned long long start = __builtin_ia32_rdtsc();
+unsigned long long yield_after = (unsigned long long)yield_ticks;
 #else
 long long spins = 0;
+long long yield_after = yield_spins;
 #endif
 for (int s = 0; s < members; ++s) {
     if (s == member) continue;
@@ -84,12 +92,21 @@ for (int s = 0; s < members; ++s) {
     while (__atomic_load_n(counters + s, __ATOMIC_ACQUIRE) < need) {
 #if defined(__x86_64__) || defined(__i386__)
         __builtin_ia32_pause();
-        if (__builtin_ia32_rdtsc() - start > (unsigned long long)limit_ticks) {
+        unsigned long long waited = __builtin_ia32_rdtsc() - start;
+        if (waited > (unsigned long long)limit_ticks) {
 #else
-        if (++spins > limit_spins) {
+        long long waited = ++spins;
+        if (waited > limit_spins) {
 #endif
             __atomic_store_n(counters + members + timed_out_slot, 1, __ATOMIC_RELEASE);
             return 1;
+        }
+        if (waited > yield_after) {
+            // sched_yield(2), declared here by its symbol: the JIT-compiled kernels include no system headers
+#if defined(__linux__)
+            extern int mpswarp_sched_yield() __asm__("sched_yield");
+            mpswarp_sched_yield();
+#endif
         }
     }
 }
@@ -142,7 +159,8 @@ return (long long)count | ((long long)count << 32);
 
 @wp.func_native(_WAIT)
 def _spin_wait(sync: wp.array[wp.int32], members: int, member: int, need_main: int, need_others: int,
-               timed_out_slot: int, limit_ticks: wp.int64, limit_spins: wp.int64) -> int: ...
+               timed_out_slot: int, limit_ticks: wp.int64, limit_spins: wp.int64, yield_ticks: wp.int64,
+               yield_spins: wp.int64) -> int: ...
 
 
 @wp.func_native(_SIGNAL)
@@ -159,7 +177,7 @@ def _arrive(team: Team, t: int):
     if t == 0:
         if team.need_main > 0 or team.need_others > 0:
             _spin_wait(team.sync, team.members, team.member, team.need_main, team.need_others,
-                       SYNC_TIMED_OUT, wp.int64(SPIN_LIMIT_TICKS), wp.int64(SPIN_LIMIT_SPINS))
+                       SYNC_TIMED_OUT, SPIN_LIMIT_TICKS, SPIN_LIMIT_SPINS, YIELD_AFTER_TICKS, YIELD_AFTER_SPINS)
 
 
 @wp.func
