@@ -81,10 +81,10 @@ return 0;
 int* counters = sync.data;
 #if defined(__x86_64__) || defined(__i386__)
 unsigned long long start = __builtin_ia32_rdtsc();
-unsigned long long yield_after = (unsigned long long)yield_ticks;
+unsigned long long limit = (unsigned long long)limit_ticks, yield_after = (unsigned long long)yield_ticks;
 #else
 long long spins = 0;
-long long yield_after = yield_spins;
+long long limit = limit_spins, yield_after = yield_spins;
 #endif
 for (int s = 0; s < members; ++s) {
     if (s == member) continue;
@@ -93,21 +93,20 @@ for (int s = 0; s < members; ++s) {
 #if defined(__x86_64__) || defined(__i386__)
         __builtin_ia32_pause();
         unsigned long long waited = __builtin_ia32_rdtsc() - start;
-        if (waited > (unsigned long long)limit_ticks) {
 #else
         long long waited = ++spins;
-        if (waited > limit_spins) {
 #endif
+        if (waited > limit) {
             __atomic_store_n(counters + members + timed_out_slot, 1, __ATOMIC_RELEASE);
             return 1;
         }
+#if defined(__linux__)
         if (waited > yield_after) {
             // sched_yield(2), declared here by its symbol: the JIT-compiled kernels include no system headers
-#if defined(__linux__)
             extern int mpswarp_sched_yield() __asm__("sched_yield");
             mpswarp_sched_yield();
-#endif
         }
+#endif
     }
 }
 return 0;
