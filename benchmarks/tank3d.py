@@ -10,8 +10,14 @@ keep re off all four side walls) and reads, against rho g H = 4,704 Pa and rho g
 - floor band: the particles within re of the floor, each carried to it by rho g y;
 - noise: the floor pressure's standard deviation over time;
 - residual speed: RMS fluid speed / sqrt(2 g H);
+- the pressure gradient split in two (``validation.hydrostatic_gradient_split``, over the fit's
+  particles that are also re off the floor; every SPLIT_EVERY-th sample after settling): the
+  field's slope, -(its difference part) / (rho g) - 1, and the level term's share of the weight,
+  -(level part) / (rho g), which the symmetric form adds in proportion to P_i where a particle's
+  neighbours lie unevenly;
 
-beside the wall time per simulated second (stepping and the metric reads; kernels compiled first).
+beside the wall time per simulated second (stepping and the metric reads but the splits; kernels
+compiled first).
 
     python3 benchmarks/tank3d.py [--device cpu] [--l0 0.02 0.01] [--gradient symmetric pmin] [--courant 0.4 0.8]
 
@@ -33,6 +39,7 @@ from mpswarp import validation
 from timing import write_table
 
 RESULTS = Path(__file__).parent / "results"
+SPLIT_EVERY = 10  # samples (0.2 s): 11 splits from 2 to 4 s, seconds each at 45k particles
 
 
 def still_tank_3d(dev, spacings, gradients=("symmetric",), courants=(None, 0.8), settle=2.0, end=4.0) -> list[str]:
@@ -46,8 +53,8 @@ def still_tank_3d(dev, spacings, gradients=("symmetric",), courants=(None, 0.8),
              "(floor, floor band, noise) and rho g (slope); the fit and the floor band keep re off the four "
              "side walls.", "",
              "| l0 [m] | gradient | c dt / l0 | particles | fluid | floor | slope | floor band | noise | "
-             "RMS speed / sqrt(2 g H) | wall s per simulated s |",
-             "|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+             "RMS speed / sqrt(2 g H) | field's slope | level term | wall s per simulated s |",
+             "|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     # every scene checked before the first runs (a spacing that does not divide the tank fails
     # now, not after the spacings before it have run)
     scenes = [dataclasses.replace(
@@ -60,14 +67,14 @@ def still_tank_3d(dev, spacings, gradients=("symmetric",), courants=(None, 0.8),
         sim.step(2)  # compile and, on CUDA, capture before the clock starts
         wp.synchronize_device(sim.device)
         t0 = time.perf_counter()
-        hist = validation.hydrostatic_history(sim, end, SAMPLE_INTERVAL)
+        hist = validation.hydrostatic_history(sim, end, SAMPLE_INTERVAL, split_every=SPLIT_EVERY, split_from=settle)
         wp.synchronize_device(sim.device)
-        wall = time.perf_counter() - t0
+        wall = time.perf_counter() - t0 - hist.split_seconds
         err = validation.hydrostatic_errors(hist, depth, rho, g, settle)
         lines.append(f"| {scene.particle_spacing:g} | {scene.physics.pressure_gradient} | "
                      f"{scene.numerics.courant_sound:g} | {sim.particle_count:,} | {sim.fluid_count:,} | "
                      f"{err.bottom:+.2%} | {err.slope:+.2%} | {err.floor_band:+.2%} | {err.noise:.2%} | "
-                     f"{err.speed_rms:.2e} | {wall / end:.3g} |")
+                     f"{err.speed_rms:.2e} | {err.field_slope:+.2%} | {err.level_term:+.2%} | {wall / end:.3g} |")
         print(lines[-1], flush=True)
         del sim
     return lines + [""]

@@ -7,6 +7,8 @@ Used by ``benchmarks/accuracy.py`` and the tests, so that both measure the same 
 - the still tank's bottom pressure against rho g H, its noise, the level and the residual
   motion: :func:`bottom_pressure`, :func:`floor_band_pressure`, :func:`free_surface_level`,
   :func:`hydrostatic_history`, :func:`hydrostatic_errors`;
+- what carries a still tank's weight in the pressure gradient: :func:`gradient_split`,
+  :func:`hydrostatic_gradient_split`;
 - how an error falls as l0 shrinks: :func:`observed_order`.
 
 Dimensionless dam-break variables (Martin & Moyce): Z = z / a, the front's distance from the
@@ -17,12 +19,14 @@ from __future__ import annotations
 
 import csv
 import math
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from .particles import FLUID
+from .kernels.common import COINCIDENT_FRACTION
+from .particles import FLUID, WALL
 
 
 # -- dam break ----------------------------------------------------------------------------
@@ -183,6 +187,79 @@ def free_surface_level(positions: np.ndarray, l0: float) -> float:
 
 
 @dataclass
+class GradientSplit:
+    """The pressure gradient along one axis (gravity's), split in two (:func:`gradient_split`) [Pa/m].
+
+    Attributes:
+        difference: Mean of d/n0 sum_j (P_j - P_i) y_ij w / r^2: the pressure field's own
+            slope as the MPS gradient reads it (-rho g where the field is hydrostatic).
+        level: Mean of d/n0 (P_i + P_ref,i) sum_j y_ij w / r^2, P_ref,i = P_i for the symmetric
+            form and -P_min,i for the P_min form: what the form adds to it in proportion to the
+            pressure's level where a particle's neighbours lie unevenly (0 on a perfect lattice).
+        count: Particles averaged over.
+    """
+
+    difference: float
+    level: float
+    count: int
+
+
+def gradient_split(positions: np.ndarray, pressures: np.ndarray, sources: np.ndarray, targets: np.ndarray,
+                   n0: float, re: float, r_cap: float, coincident: float, form: str = "symmetric",
+                   axis: int = 1, chunk: int = 256) -> GradientSplit:
+    """Split the pressure gradient of the particles ``targets`` into the pressure field's slope
+    and the form's level term, by brute force over every pair within re (float64, on the host).
+
+    Seed eq. 10 with the solver's weight cap: d/n0 sum_j (P_j + P_i) r_ij w(max(r, r_cap)) / r^2 for
+    the symmetric form, (P_j - P_min,i) for the P_min form (P_min,i the smallest P of i and its
+    neighbours within re). Either is the difference part, sum_j (P_j - P_i) ..., plus a level
+    part, (P_i + P_ref,i) sum_j r_ij w / r^2. In a still tank the two together carry the weight;
+    the level part's share is weight that the pressure field's slope does not carry.
+
+    Args:
+        positions: (N, d) positions of every particle [m].
+        pressures: (N,) pressures [Pa].
+        sources: Boolean (N,) mask of the particles the gradient sums over (fluid and walls).
+        targets: Boolean (N,) mask of the particles to average over.
+        n0, re, r_cap: Reference number density, effective radius and weight cap [m].
+        coincident: Pairs closer than this are left out, as the solver does [m].
+        form: ``"symmetric"`` or ``"pmin"``.
+        axis: The component to report (1: y, gravity's axis in the shipped scenes).
+    """
+    if form not in ("symmetric", "pmin"):
+        raise ValueError(f"form must be 'symmetric' or 'pmin', got {form!r}")
+    x = np.asarray(positions, dtype=np.float64)
+    p = np.asarray(pressures, dtype=np.float64)
+    d = x.shape[1]
+    x_src, p_src = x[sources], p[sources]
+    index = np.flatnonzero(targets)
+    if index.size == 0:
+        raise ValueError("no target particle to split the gradient of")
+    index = index[np.argsort(x[index, axis], kind="stable")]  # chunks of thin slabs across the axis
+    diff_sum, level_sum = 0.0, 0.0
+    for lo in range(0, index.size, chunk):
+        ids = index[lo:lo + chunk]
+        box = np.all((x_src >= x[ids].min(axis=0) - re) & (x_src <= x[ids].max(axis=0) + re), axis=1)
+        xs, ps = x_src[box], p_src[box]
+        r = xs[None, :, :] - x[ids, None, :]
+        r2 = (r * r).sum(axis=2)
+        near = (r2 < re * re) & (r2 > coincident * coincident)
+        dist = np.sqrt(np.where(near, r2, 1.0))
+        rw = np.maximum(dist, r_cap)
+        c = np.where(near, (re - rw) / (dist * rw * rw), 0.0)  # w(r_w) / (r r_w): as the solver's pair
+        ry = r[:, :, axis] * c
+        pi = p[ids]
+        diff_sum += float(((ps[None, :] - pi[:, None]) * ry).sum())
+        if form == "symmetric":
+            ref = pi
+        else:
+            ref = -np.minimum(pi, np.where(near, ps[None, :], np.inf).min(axis=1))
+        level_sum += float(((pi + ref) * ry.sum(axis=1)).sum())
+    scale = d / n0 / index.size
+    return GradientSplit(difference=diff_sum * scale, level=level_sum * scale, count=int(index.size))
+
+
+@dataclass
 class HydrostaticHistory:
     """Samples of a still tank, one per output interval.
 
@@ -196,6 +273,9 @@ class HydrostaticHistory:
         speed_max: Largest fluid speed [m/s].
         kinetic_energy: Fluid kinetic energy per unit depth (2D) or total (3D), m = rho l0^d [J/m or J].
         n_min, n_max: Extremes of the fluid's number density over n0 [1], surface particles included.
+        gradient_difference, gradient_level: :func:`hydrostatic_gradient_split`'s two parts [Pa/m]
+            at the samples it was taken at (``split_every``), NaN at the others; None: never.
+        split_seconds: Wall time the splits took [s] (to leave out of a timing).
     """
 
     time: np.ndarray
@@ -208,16 +288,14 @@ class HydrostaticHistory:
     kinetic_energy: np.ndarray
     n_min: np.ndarray
     n_max: np.ndarray
+    gradient_difference: np.ndarray | None = None
+    gradient_level: np.ndarray | None = None
+    split_seconds: float = 0.0
 
 
-def hydrostatic_history(sim, end_time: float, interval: float, start_time: float = 0.0) -> HydrostaticHistory:
-    """Advance ``sim`` (a still tank) to ``end_time``, sampling every ``interval`` from ``start_time``.
-
-    The floor is the tank's; the fit and the floor band keep re away from the side walls (in 3D
-    from both pairs of them, across x and across z).
-    """
+def _off_side_walls(sim) -> tuple:
+    """(x_range, z_range) of a still tank that keep re off its side walls (z_range None in 2D)."""
     scene, m = sim.scene, sim.model
-    floor = scene.tank.min[1]
     x_range = (scene.tank.min[0] + m.re, scene.tank.max[0] - m.re)
     z_range = (scene.tank.min[2] + m.re, scene.tank.max[2] - m.re) if m.dimension == 3 else None
     for axis, bounds in (("x", x_range), ("z", z_range)):
@@ -226,10 +304,27 @@ def hydrostatic_history(sim, end_time: float, interval: float, start_time: float
                 f"the tank is too narrow across {axis} for the still-tank metrics: keeping re = {m.re:.4g} m "
                 f"off each side wall leaves {max(bounds[1] - bounds[0], 0.0):.4g} m, under 2 l0 = {2 * m.l0:.4g} m; "
                 "use a smaller particle spacing or a wider tank")
+    return x_range, z_range
+
+
+def hydrostatic_history(sim, end_time: float, interval: float, start_time: float = 0.0,
+                        split_every: int = 0, split_from: float = 0.0) -> HydrostaticHistory:
+    """Advance ``sim`` (a still tank) to ``end_time``, sampling every ``interval`` from ``start_time``.
+
+    The floor is the tank's; the fit and the floor band keep re away from the side walls (in 3D
+    from both pairs of them, across x and across z). With ``split_every`` > 0, every that many
+    samples from ``split_from`` on also split the pressure gradient
+    (:func:`hydrostatic_gradient_split`, a brute-force sum on the host: seconds a sample at
+    45k particles).
+    """
+    scene, m = sim.scene, sim.model
+    floor = scene.tank.min[1]
+    x_range, z_range = _off_side_walls(sim)
     g, rho = scene.gravity_magnitude, scene.physics.density
     mass = rho * m.l0**m.dimension
-    names = HydrostaticHistory.__dataclass_fields__
-    rows = {k: [] for k in names}
+    rows = {k: [] for k in ("time", "bottom", "slope", "floor_band", "level", "speed_rms", "speed_max",
+                            "kinetic_energy", "n_min", "n_max", "gradient_difference", "gradient_level")}
+    split_seconds, splits = 0.0, 0
     count = int(math.floor((end_time - start_time) / interval + 1e-9))
     for k in range(count + 1):
         t = start_time + k * interval
@@ -248,7 +343,38 @@ def hydrostatic_history(sim, end_time: float, interval: float, start_time: float
         rows["kinetic_energy"].append(0.5 * mass * speed2.sum())
         rows["n_min"].append(n.min())
         rows["n_max"].append(n.max())
-    return HydrostaticHistory(**{k: np.array(v) for k, v in rows.items()})
+        difference = level = math.nan
+        if split_every > 0 and t >= split_from - 1e-9 and splits % split_every == 0:
+            t0 = time.perf_counter()
+            split = hydrostatic_gradient_split(sim)
+            split_seconds += time.perf_counter() - t0
+            difference, level = split.difference, split.level
+        if split_every > 0 and t >= split_from - 1e-9:
+            splits += 1
+        rows["gradient_difference"].append(difference)
+        rows["gradient_level"].append(level)
+    arrays = {k: np.array(v) for k, v in rows.items()}
+    if split_every <= 0:
+        arrays["gradient_difference"] = arrays["gradient_level"] = None
+    return HydrostaticHistory(**arrays, split_seconds=split_seconds)
+
+
+def hydrostatic_gradient_split(sim) -> GradientSplit:
+    """:func:`gradient_split` of a still tank's interior in its present state: the fluid particles
+    of the profile fit's region (re off the side walls, below the surface's band of re) that are
+    also re off the floor, with the scene's gradient form. Divided by rho g, ``level`` is the
+    share of the weight that the form's level term carries, ``difference`` that of the pressure
+    field's slope (in the kernel's float32 sums, both together carry -rho g)."""
+    scene, m = sim.scene, sim.model
+    x_range, z_range = _off_side_walls(sim)
+    x, p, kind = sim.particle_positions(), sim.particle_pressures(), sim.particle_kinds()
+    fluid = kind == FLUID
+    y = x[:, 1]
+    top = y[fluid].max() + 0.5 * m.l0
+    targets = fluid & _between(x, x_range, z_range) & (y > scene.tank.min[1] + m.re) & (y < top - m.re - 0.5 * m.l0)
+    return gradient_split(x, p, fluid | (kind == WALL), targets, m.n0, m.re,
+                          scene.numerics.weight_cap_over_l0 * m.l0, COINCIDENT_FRACTION * m.l0,
+                          scene.physics.pressure_gradient)
 
 
 @dataclass
@@ -262,6 +388,10 @@ class HydrostaticErrors:
         slope: Time-averaged -dP/dy / (rho g) - 1.
         level_drift: Largest minus smallest free-surface level over the window / H.
         speed_rms: Time-averaged RMS speed / sqrt(2 g H).
+        field_slope: Over the split samples, -(the gradient's difference part) / (rho g) - 1: how far
+            the pressure field's own slope, as the MPS gradient reads it, falls short of rho g.
+        level_term: Over the split samples, -(the gradient's level part) / (rho g): the share of
+            the weight that the form's level term carries. NaN (both) without split samples.
     """
 
     bottom: float
@@ -270,6 +400,8 @@ class HydrostaticErrors:
     slope: float
     level_drift: float
     speed_rms: float
+    field_slope: float = math.nan
+    level_term: float = math.nan
 
 
 def hydrostatic_errors(history: HydrostaticHistory, depth: float, density: float, gravity: float,
@@ -288,6 +420,12 @@ def hydrostatic_errors(history: HydrostaticHistory, depth: float, density: float
         raise ValueError(f"no sample after the settling time {settle_time} s")
     ref = density * gravity * depth
     level = history.level[keep]
+    field_slope = level_term = math.nan
+    if history.gradient_difference is not None:
+        split = keep & np.isfinite(history.gradient_difference)
+        if np.any(split):
+            field_slope = float(-history.gradient_difference[split].mean() / (density * gravity) - 1.0)
+            level_term = float(-history.gradient_level[split].mean() / (density * gravity))
     return HydrostaticErrors(
         bottom=float(history.bottom[keep].mean() / ref - 1.0),
         noise=float(history.bottom[keep].std() / ref),
@@ -295,6 +433,8 @@ def hydrostatic_errors(history: HydrostaticHistory, depth: float, density: float
         slope=float(-history.slope[keep].mean() / (density * gravity) - 1.0),
         level_drift=float((level.max() - level.min()) / depth),
         speed_rms=float(history.speed_rms[keep].mean() / math.sqrt(2.0 * gravity * depth)),
+        field_slope=field_slope,
+        level_term=level_term,
     )
 
 

@@ -121,3 +121,48 @@ def test_observed_order():
     assert validation.observed_order(h, 3.0 * h**2) == pytest.approx(2.0)
     assert validation.observed_order(h, -0.5 * h) == pytest.approx(1.0)  # sign ignored
     assert np.isnan(validation.observed_order([0.01], [0.1]))
+
+
+def cube_lattice(side, l0, spacing_below=None):
+    """A cube of side ``side`` lattice points about the origin, spacing l0 (in y below the centre
+    layer ``spacing_below`` if given); returns the positions and the centre particle's index."""
+    k = np.arange(side) - side // 2
+    ys = k * l0 if spacing_below is None else np.where(k < 0, k * spacing_below, k * l0)
+    x = np.stack(np.meshgrid(k * l0, ys, k * l0, indexing="ij"), axis=-1).reshape(-1, 3)
+    return x, int(np.flatnonzero((x == 0.0).all(axis=1))[0])
+
+
+def test_gradient_split_on_a_lattice():
+    """On the cubic lattice, where sum_j (y_ij^2 / r^2) w = n0 / 3 exactly, a hydrostatic field's
+    difference part is -rho g and the level part 0 (every neighbour has its mirror image); with
+    the layers below squeezed and a uniform pressure, the difference part is 0 and the symmetric
+    form's level part points down (more weight below), while P_min's is 0 (P_i = P_min,i)."""
+    l0, re, rho_g = 0.01, 0.021, 9800.0
+    x, centre = cube_lattice(7, l0)
+    r = np.linalg.norm(x - x[centre], axis=1)
+    near = (r > 0) & (r < re)
+    n0 = float((re / r[near] - 1.0).sum())  # the lattice's own sum, not the model's
+    targets = np.zeros(len(x), dtype=bool)
+    targets[centre] = True
+    everyone = np.ones(len(x), dtype=bool)
+    p = 5000.0 - rho_g * x[:, 1]
+    for form in ("symmetric", "pmin"):
+        split = validation.gradient_split(x, p, everyone, targets, n0, re, 0.8 * l0, 1e-6 * l0, form)
+        assert split.difference == pytest.approx(-rho_g, rel=1e-12)
+        assert split.count == 1
+        # (P_i + P_i), or (P_i - P_min,i) > 0, times sum_j y_ij w / r^2, which vanishes here
+        assert abs(split.level) < 1e-9 * rho_g
+
+    x, centre = cube_lattice(7, l0, spacing_below=0.95 * l0)
+    targets = np.zeros(len(x), dtype=bool)
+    targets[centre] = True
+    p = np.full(len(x), 2000.0)
+    sym = validation.gradient_split(x, p, everyone, targets, n0, re, 0.8 * l0, 1e-6 * l0, "symmetric")
+    pmin = validation.gradient_split(x, p, everyone, targets, n0, re, 0.8 * l0, 1e-6 * l0, "pmin")
+    assert sym.difference == 0.0 and pmin.difference == 0.0
+    assert sym.level < -0.01 * rho_g  # 2 P sum_j y_ij w / r^2: the neighbours below weigh more
+    assert pmin.level == 0.0
+    with pytest.raises(ValueError, match="form"):
+        validation.gradient_split(x, p, everyone, targets, n0, re, 0.8 * l0, 1e-6 * l0, "other")
+    with pytest.raises(ValueError, match="no target"):
+        validation.gradient_split(x, p, everyone, np.zeros(len(x), dtype=bool), n0, re, 0.8 * l0, 1e-6 * l0)

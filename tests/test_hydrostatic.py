@@ -10,6 +10,7 @@ import pytest
 
 import mpswarp
 from conftest import small_scene
+from mpswarp import validation
 
 RHO, G, H, L0 = 1000.0, 9.8, 0.1, 0.005
 # A viscous liquid settles within the test's 0.4 s (H^2 / nu ~ 1 s); rho g (H - y) does not depend on nu.
@@ -40,6 +41,7 @@ def settle(form, device, grid="dense"):
 # Tolerance on the pressure profile, as a fraction of rho g H, at l0 / H = 1/20. The (P_j - P_min,i)
 # form reads 5-8 % high through the column (P_min,i shifts every pair's pressure difference).
 TOLERANCE = {"symmetric": 0.06, "pmin": 0.10}
+SPLIT_BALANCE = {"symmetric": 0.01, "pmin": 0.03}
 
 
 @pytest.mark.parametrize("form", ["symmetric", "pmin"])
@@ -64,3 +66,7 @@ def test_hydrostatic_pressure(form, device):
     assert np.ptp(x[np.argsort(x[:, 1])[-20:], 1]) < 0.5 * L0  # the top layer stays flat
     assert np.ptp(tops) < 0.05 * L0  # and does not drift or slosh
     assert speeds.max() < 0.05 * np.sqrt(2 * G * H)
+    # The weight is carried by seed eq. 10 as a brute-force sum over the settled state reads it
+    # (validation.gradient_split: the pressure field's slope plus the form's level term).
+    split = validation.hydrostatic_gradient_split(sim)
+    assert split.difference + split.level == pytest.approx(-RHO * G, rel=SPLIT_BALANCE[form])
