@@ -134,6 +134,13 @@ def _between(x: np.ndarray, x_range, z_range=None) -> np.ndarray:
     return use
 
 
+def _fit_region(positions: np.ndarray, top: float, l0: float, re: float, x_range, z_range) -> np.ndarray:
+    """The particles that :func:`bottom_pressure` fits: off the side walls (``x_range``,
+    ``z_range``) and below the band of re under the free surface at ``top`` [m], where P is
+    clamped at 0."""
+    return _between(positions, x_range, z_range) & (positions[:, 1] < top - re - 0.5 * l0)
+
+
 def bottom_pressure(positions: np.ndarray, pressures: np.ndarray, floor: float, l0: float,
                     re: float, x_range=None, z_range=None) -> tuple[float, float]:
     """The pressure on the floor from a straight-line fit P(y) = P_floor + slope (y - floor) [Pa].
@@ -155,12 +162,10 @@ def bottom_pressure(positions: np.ndarray, pressures: np.ndarray, floor: float, 
     Returns:
         (P_floor [Pa], slope [Pa/m]); hydrostatic water gives (rho g H, -rho g).
     """
-    y = positions[:, 1]
-    top = y.max() + 0.5 * l0
-    use = _between(positions, x_range, z_range) & (y < top - re - 0.5 * l0)
+    use = _fit_region(positions, positions[:, 1].max() + 0.5 * l0, l0, re, x_range, z_range)
     if np.count_nonzero(use) < 2:
         raise ValueError("too few particles below the free surface to fit a pressure profile")
-    slope, p_floor = np.polyfit(y[use] - floor, pressures[use], 1)
+    slope, p_floor = np.polyfit(positions[use, 1] - floor, pressures[use], 1)
     return float(p_floor), float(slope)
 
 
@@ -322,8 +327,7 @@ def hydrostatic_history(sim, end_time: float, interval: float, start_time: float
     x_range, z_range = _off_side_walls(sim)
     g, rho = scene.gravity_magnitude, scene.physics.density
     mass = rho * m.l0**m.dimension
-    rows = {k: [] for k in ("time", "bottom", "slope", "floor_band", "level", "speed_rms", "speed_max",
-                            "kinetic_energy", "n_min", "n_max", "gradient_difference", "gradient_level")}
+    rows = {k: [] for k in HydrostaticHistory.__dataclass_fields__ if k != "split_seconds"}
     split_seconds, splits = 0.0, 0
     count = int(math.floor((end_time - start_time) / interval + 1e-9))
     for k in range(count + 1):
@@ -344,13 +348,13 @@ def hydrostatic_history(sim, end_time: float, interval: float, start_time: float
         rows["n_min"].append(n.min())
         rows["n_max"].append(n.max())
         difference = level = math.nan
-        if split_every > 0 and t >= split_from - 1e-9 and splits % split_every == 0:
+        due = split_every > 0 and t >= split_from - 1e-9
+        if due and splits % split_every == 0:
             t0 = time.perf_counter()
             split = hydrostatic_gradient_split(sim)
             split_seconds += time.perf_counter() - t0
             difference, level = split.difference, split.level
-        if split_every > 0 and t >= split_from - 1e-9:
-            splits += 1
+        splits += due
         rows["gradient_difference"].append(difference)
         rows["gradient_level"].append(level)
     arrays = {k: np.array(v) for k, v in rows.items()}
@@ -369,9 +373,8 @@ def hydrostatic_gradient_split(sim) -> GradientSplit:
     x_range, z_range = _off_side_walls(sim)
     x, p, kind = sim.particle_positions(), sim.particle_pressures(), sim.particle_kinds()
     fluid = kind == FLUID
-    y = x[:, 1]
-    top = y[fluid].max() + 0.5 * m.l0
-    targets = fluid & _between(x, x_range, z_range) & (y > scene.tank.min[1] + m.re) & (y < top - m.re - 0.5 * m.l0)
+    top = x[fluid, 1].max() + 0.5 * m.l0
+    targets = fluid & _fit_region(x, top, m.l0, m.re, x_range, z_range) & (x[:, 1] > scene.tank.min[1] + m.re)
     return gradient_split(x, p, fluid | (kind == WALL), targets, m.n0, m.re,
                           scene.numerics.weight_cap_over_l0 * m.l0, COINCIDENT_FRACTION * m.l0,
                           scene.physics.pressure_gradient)
