@@ -51,7 +51,9 @@ SPIN_LIMIT_SPINS = wp.constant(wp.int64(1 << 34))
 # After this many ticks (~20 us at 3 GHz) or spins, a wait also yields its core at every check
 # (Linux): the thread it waits for may be the one the core could run. With more runnable threads
 # than cores (two simulations at once, or any other busy process) a pure spin would hold the core
-# for the rest of its time slice, and a 2-core step of 3 ms took 15 to 28 ms.
+# for the rest of its time slice, and a 2-core step of 3 ms took 15 to 28 ms. The threshold is a
+# sweep's choice (benchmarks/barrier_yield.py): it changes nothing alone, is the fastest or close
+# beside one busy process, and lower ones win beside two.
 YIELD_AFTER_TICKS = wp.constant(wp.int64(1 << 16))
 YIELD_AFTER_SPINS = wp.constant(wp.int64(1 << 12))
 
