@@ -11,7 +11,7 @@ on all of them alike.
 
 Each threshold runs in a process of its own: the constant is set before the kernels compile (a
 module of its own in Warp's kernel cache per value), and the default (2^16) is the cached one.
-The step's results do not depend on the threshold (it changes only when a wait yields).
+The threshold changes only when a wait yields, never what the step computes.
 
     python3 benchmarks/barrier_yield.py [--case dam_break_3d 0.02 [--case SCENE L0 ...]]
                                         [--exponents 12 14 16 18 20 39] [--busy 0 1 2] [--rounds 3]
