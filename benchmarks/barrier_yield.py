@@ -46,8 +46,10 @@ def child(exponent: int, scene_name: str, l0: float, steps: int, repeats: int) -
     wp.config.quiet = True
     import mpswarp.kernels.team as team
 
+    ticks, spins = int(team.YIELD_AFTER_TICKS), int(team.YIELD_AFTER_SPINS)
     team.YIELD_AFTER_TICKS = wp.constant(wp.int64(1 << exponent))
-    team.YIELD_AFTER_SPINS = wp.constant(wp.int64(1 << max(exponent - 4, 0)))
+    # off x86 the wait counts spins: the default's ratio of spins to ticks
+    team.YIELD_AFTER_SPINS = wp.constant(wp.int64(max((spins << exponent) // ticks, 1)))
     import mpswarp
     from timing import seconds_per_step
 
@@ -71,6 +73,7 @@ def run_child(exponent: int, scene: str, l0: float, steps: int, repeats: int) ->
 
 def sweep(scene: str, l0: float, args) -> list[str]:
     """One case's table: ms per step by threshold (rows) and busy processes (columns)."""
+    from mpswarp.kernels.team import SPIN_LIMIT_TICKS
     for e in args.exponents:  # compile each threshold's kernels once, untimed
         info = run_child(e, scene, l0, 1, 1)
     ms = {(b, e): [] for b in args.busy for e in args.exponents}
@@ -93,7 +96,7 @@ def sweep(scene: str, l0: float, args) -> list[str]:
              "| yield after [ticks] | " + " | ".join("alone" if b == 0 else f"beside {b} busy" for b in args.busy) + " |",
              "|---:|" + "---:|" * len(args.busy)]
     for e in args.exponents:
-        label = "never (spin only)" if e >= 39 else f"2^{e} (~{(1 << e) / 3e3:.0f} us at 3 GHz)"
+        label = "never (spin only)" if (1 << e) >= int(SPIN_LIMIT_TICKS) else f"2^{e} (~{(1 << e) / 3e3:.0f} us at 3 GHz)"
         cells = [f"{statistics.median(ms[(b, e)]):.2f} ({min(ms[(b, e)]):.2f}-{max(ms[(b, e)]):.2f})"
                  for b in args.busy]
         lines.append(f"| {label} | " + " | ".join(cells) + " |")
@@ -117,7 +120,6 @@ def main() -> None:
         child(args.child, cases[0][0], cases[0][1], args.steps, args.repeats)
         return
 
-    sys.path.insert(0, str(Path(__file__).parent))
     import warp as wp
 
     wp.config.quiet = True
