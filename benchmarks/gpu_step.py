@@ -8,9 +8,10 @@
   (whole or half cells), 8 slabs per cell, the other list layout, 128 threads per block, without
   the padded copies of the positions (three loads a candidate instead of one), the other layout
   (the split one below a million particles, every particle sorted above), without the lists
-  (every pass reads the grid) and with whole cubes (x_bins = 1, the seed's stencil, no lists);
-  from rest, and production, no padded copies, the other layout, no lists and baseline again in
-  mid-flow;
+  (every pass reads the grid), with whole cubes (x_bins = 1, the seed's stencil, no lists), and
+  the seed's cell loop in its two CUDA forms (a group of lanes per cube; staged, a thread block
+  per run of cubes with the neighbour cubes' positions in shared memory); from rest, and
+  production, no padded copies, the other layout, no lists and baseline again in mid-flow;
 - baseline: wp.HashGrid queries in original particle order, one thread per particle, kernels
   launched one by one (no graph).
 
@@ -100,8 +101,8 @@ def main():
     ap.add_argument("--flow-time", type=float, default=0.3,
                     help="simulated time of the mid-flow timing of the large dam_break_3d [s]")
     ap.add_argument("--quick", action="store_true",
-                    help="for little device time (an estimated 3 min): production, without the padded copies and the baseline "
-                         "from rest, the first two in mid-flow with production's breakdown; no other tables")
+                    help="for little device time (an estimated 3 min): production, without the padded copies, the cell loop's two "
+                         "forms and the baseline from rest, the first two in mid-flow with production's breakdown; no other tables")
     args = ap.parse_args()
     wp.config.log_level = wp.LOG_WARNING
     dev = wp.get_device(args.device)
@@ -124,7 +125,11 @@ def main():
     plain = ("production without the padded copies (three loads a candidate)", {},
              lambda sim: sim.solver.set_padded_copies(False))
     baseline = ("baseline (hash, no graph)", dict(grid="hash", use_graph=False), None)
-    variants = [production, plain, baseline] if args.quick else [
+    # the seed's cell loop in its two CUDA forms (no lists: they are the particle loop's)
+    cells = [("the seed's cell loop, a group of lanes per cube (sharing through L1)", dict(search="cell-loop"), None),
+             ("the seed's cell loop, staged: a block per run of cubes, the neighbour cubes in shared memory",
+              dict(search="cell-loop"), lambda sim: sim.solver.set_staged_cells(True))]
+    variants = [production, plain, *cells, baseline] if args.quick else [
         production,
         (f"production, {other_split} rows per cell across y and z", dict(row_split=other_split), None),
         ("production, 8 slabs per cell (x_bins = 8)", dict(x_bins=8), None),
@@ -135,6 +140,7 @@ def main():
         no_lists,
         (f"without lists, {other_split} rows per cell", dict(row_split=other_split, neighbor_list=False), None),
         ("whole cubes (x_bins = 1: the seed's stencil, no lists)", dict(x_bins=1, neighbor_list=False), None),
+        *cells,
         baseline,
     ]
     rows = []
@@ -153,8 +159,9 @@ def main():
     lines += [f"| {label} | {t * 1e3:.3f} | {n_fluid / t:.3g} | {t_base / t:.2f} | {abs(x - x_prod).max():.2e} |"
               for label, t, x in rows]
     lines += ["", f"Positions after the same steps ({3 + 5 * args.steps}); 0 is bit for bit (neighbour lists, their "
-              f"layout, the padded copies and the block size change no result; rows, slabs and the hash grid change the summation "
-              f"order: float32 rounding, {abs(x_prod - x_base).max():.2e} m against the baseline).", ""]
+              f"layout, the padded copies and the block size change no result; rows, slabs, the cell loop (whole-cell "
+              f"rows) and the hash grid change the summation order: float32 rounding, "
+              f"{abs(x_prod - x_base).max():.2e} m against the baseline).", ""]
 
     out = RESULTS / f"gpu_step_{dev.alias.replace(':', '')}{'_quick' if args.quick else ''}.md"
     write_table(out, lines)  # after every table: a run cut short keeps what it measured

@@ -3,10 +3,11 @@
 The passes over the neighbour lists and the recording pass run with a register cap
 (``LIST_MAX_REGISTERS``, ``RECORD_MAX_REGISTERS`` in ``kernels/neighbors.py``): fewer registers
 let more warps stay resident to hide the candidate gathers, at the price of spills to local
-memory. This compiles the production CUDA modules to PTX with Warp's NVRTC (no GPU needed),
-assembles them with NVIDIA's ``ptxas -v`` and writes, per kernel: registers, spill stores and
-loads, stack, shared memory, and the warps per SM that the register file and shared memory allow
-at 128 and 256 threads per block. It does not time anything: a cap is settled by
+memory. This compiles the production CUDA modules (and the cell loop's two CUDA forms) to PTX
+with Warp's NVRTC (no GPU needed), assembles them with NVIDIA's ``ptxas -v`` and writes, per
+kernel: registers, spill stores and loads, stack, shared memory (static, and the dynamic that
+Warp launches a kernel with for its shared tiles), and the warps per SM that the register file
+and shared memory allow at 64, 128 and 256 threads per block. It does not time anything: a cap is settled by
 ``benchmarks/register_caps.py`` on a GPU; this shows what a cap does to spills and occupancy first.
 
 ``ptxas`` comes from a CUDA toolkit, or from PyPI without one (``pip install nvidia-cuda-nvcc``:
@@ -23,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import importlib.util
+import json
 import os
 import re
 import shutil
@@ -41,12 +43,13 @@ SM_LIMITS = {
 }
 REGISTER_UNIT = 256
 SHARED_PER_BLOCK_RESERVED = 1024
-BLOCK_SIZES = (128, 256)
+BLOCK_SIZES = (64, 128, 256)
 
 _ENTRY = re.compile(r"Compiling entry function '(\w+)'")
 _SPILLS = re.compile(r"(\d+) bytes stack frame, (\d+) bytes spill stores, (\d+) bytes spill loads")
 _USED = re.compile(r"Used (\d+) registers(?:.*?(\d+) bytes smem)?")
 _KERNEL_NAME = re.compile(r"^(\w+?)_[0-9a-f]{8}_cuda_kernel_forward$")
+_SMEM_KEY = re.compile(r"^(\w+?)_[0-9a-f]{8}_cuda_kernel_forward_smem_bytes$")
 
 
 def find_ptxas(given: str | None) -> str:
@@ -78,6 +81,18 @@ def resident_warps(registers: int, shared: int, block: int, limits: dict) -> int
     if shared:
         blocks = min(blocks, limits["shared"] // (shared + SHARED_PER_BLOCK_RESERVED))
     return blocks * warps_per_block
+
+
+def dynamic_shared(meta: Path) -> dict:
+    """The dynamic shared memory [B] that Warp launches each kernel of a module with (its tiles in
+    shared storage), by kernel name, from the module's .meta file; ptxas sees only the static."""
+    if not meta.is_file():
+        return {}
+    sizes = {}
+    for key, value in json.loads(meta.read_text()).items():
+        if (m := _SMEM_KEY.match(key)):
+            sizes[m.group(1)] = int(value)
+    return sizes
 
 
 def assemble(ptxas: str, ptx: Path, arch: int) -> list[dict]:
@@ -122,8 +137,14 @@ def main():
         neighbors.RECORD_MAX_REGISTERS = args.record_cap
     if args.list_cap is not None:
         neighbors.LIST_MAX_REGISTERS = args.list_cap
-    lists = next(iter(neighbors.neighbor_kernels("dense", "particle-loop", padded=True).values())).module
-    modules = [wp.get_module(m.__name__) for m in (grid, integrate, team)] + [lists]
+    def module_of(kernels):
+        return next(iter(kernels.values())).module
+
+    lists = module_of(neighbors.neighbor_kernels("dense", "particle-loop", padded=True))
+    # the cell loop's two CUDA forms: a group of lanes per cube, and staged in shared memory
+    cells = [module_of(neighbors.neighbor_kernels("dense", "cell-loop"))]
+    cells += [module_of(neighbors.staged_kernels(d)) for d in (2, 3)]
+    modules = [wp.get_module(m.__name__) for m in (grid, integrate, team)] + [lists] + cells
 
     limits = SM_LIMITS[args.arch]
     rows = []
@@ -131,7 +152,10 @@ def main():
         for module in modules:
             for path in wp.compile_aot_module(module, device=None, arch=args.arch, module_dir=out, use_ptx=True):
                 if Path(path).suffix == ".ptx":
-                    rows += [dict(k, module=module.name) for k in assemble(ptxas, Path(path), args.arch)]
+                    dynamic = dynamic_shared(Path(path).with_suffix("").with_suffix(".meta"))
+                    for k in assemble(ptxas, Path(path), args.arch):
+                        k["shared"] += dynamic.get(k["kernel"], 0)
+                        rows.append(dict(k, module=module.name))
     rows.sort(key=lambda r: (r["module"], r["kernel"]))
 
     version = subprocess.run([ptxas, "--version"], capture_output=True, text=True).stdout.strip().splitlines()[-1]
@@ -140,7 +164,8 @@ def main():
              f"passes over the lists {neighbors.LIST_MAX_REGISTERS} registers. Resident warps per SM (of "
              f"{limits['warps']}) from the register file ({limits['registers']:,}, allocated per warp in "
              f"units of {REGISTER_UNIT}) and shared memory; the step's kernels launch "
-             f"{BLOCK_DIM} threads per block.", "",
+             f"{BLOCK_DIM} threads per block, the staged cell loop's (shared: its staged rows) "
+             f"{neighbors.STAGE_BLOCK[2]} in 2D and {neighbors.STAGE_BLOCK[3]} in 3D.", "",
              "| module | kernel | registers | spill stores [B] | spill loads [B] | stack [B] | shared [B] | "
              + " | ".join(f"warps/SM at {b}" for b in BLOCK_SIZES) + " |",
              "|---|---|---:|---:|---:|---:|---:|" + "---:|" * len(BLOCK_SIZES)]

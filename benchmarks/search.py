@@ -34,9 +34,12 @@ RESULTS = Path(__file__).parent / "results"
 # "cubes": the dense grid read as the seed reads it, every particle of the 3^d cubes, by every pass
 # (x_bins = 1, no neighbour lists); "clipped": each row of cubes clipped to reach, every pass reading
 # the grid; "dense": clipped, with the neighbour lists the density pass records (the production default).
+# The cell loop on "dense" is its group of lanes per cube; on CUDA also "staged", a thread block per
+# run of cubes with the neighbour cubes in shared memory (Solver.set_staged_cells).
 VARIANTS = [("all-pairs", "dense"), ("particle-loop", "cubes"), ("particle-loop", "clipped"),
             ("particle-loop", "dense"), ("particle-loop", "hash"), ("cell-loop", "dense")]
-DENSE_VARIANTS = {"cubes": dict(x_bins=1, neighbor_list=False), "clipped": dict(neighbor_list=False)}
+CUDA_VARIANTS = [("cell-loop", "staged")]
+DENSE_VARIANTS = {"cubes": dict(x_bins=1, neighbor_list=False), "clipped": dict(neighbor_list=False), "staged": {}}
 FIXED_TIME = 0.1  # simulated seconds for the "time to a fixed simulated time" column
 A = 0.146
 
@@ -67,6 +70,8 @@ def measure(name, resolution, search, grid, device, graph, steps, repeats) -> di
 
     sim = mpswarp.Simulation(scene_at(name, resolution), device=device, grid="dense" if grid in DENSE_VARIANTS else grid,
                              search=search, use_graph=graph, **DENSE_VARIANTS.get(grid, {}))
+    if grid == "staged":
+        sim.solver.set_staged_cells(True)
     ms = seconds_per_step(sim, steps, repeats) * 1e3
     pool = wp.get_mempool_used_mem_high(sim.device) if sim.device.is_cuda and wp.is_mempool_enabled(sim.device) else 0
     return {
@@ -95,7 +100,7 @@ def plan(device: str, quick: bool):
         pairs_max = 5_000
     for name, resolutions in (("dam_break_2d", res2), ("dam_break_3d", res3)):
         for r in resolutions:
-            for search, grid in VARIANTS:
+            for search, grid in VARIANTS + (CUDA_VARIANTS if cuda else []):
                 yield name, r, search, grid, pairs_max
 
 
@@ -204,7 +209,7 @@ def write(rows, tag, plot=True):
         return
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
     for ax, scene in zip(axes, ("dam_break_2d", "dam_break_3d")):
-        for colour, (search, grid) in enumerate(VARIANTS):
+        for colour, (search, grid) in enumerate(VARIANTS + CUDA_VARIANTS):  # (none of the latter on the CPU)
             g = "-" if search == "all-pairs" else grid
             pts = sorted((r["particles"], r["ms_per_step"]) for r in rows
                          if r["scene"] == scene and r["search"] == search and r["grid"] == g)

@@ -43,7 +43,10 @@ keeps the exact IEEE forms and plain loads, bit for bit those of the plain expre
 Loop orders: ``particle-loop`` (the textbook's: one thread per particle, which finds its cube and
 loops over the neighbouring cubes) and ``cell-loop`` (the seed's proposal: for each cube, for each
 particle in it, the neighbouring cubes; on the CPU device one kernel thread walks one cube's
-particles, so they share the same neighbour cubes while they are hot in cache).
+particles, so they share the same neighbour cubes while they are hot in cache). On CUDA the cell
+loop runs a group of lanes per cube, which share the neighbour cubes through L1, or, staged
+(``_make_staged_kernel``), a thread block per run of cubes, which copies the neighbour cubes'
+positions into shared memory first.
 
 All kernels of one (grid, search) configuration are built into one Warp module, so a
 configuration costs one compilation however many passes it has. Every pass kernel takes its
@@ -54,6 +57,8 @@ ranges that the threads claim from each other (so particles of uneven cost even 
 them), the passes that read the grid take one item per task in a fixed range per thread
 (``kernels/team.py`` says why).
 """
+
+from typing import Any
 
 import warp as wp
 
@@ -316,6 +321,14 @@ def row_bins(g: NeighborGrid, q: wp.vec3, rc: float, ky: int, kz: int) -> wp.vec
 
 
 @wp.func
+def slot_particle(g: NeighborGrid, k: int) -> int:
+    """The particle at sorted slot k: k itself once the particles are in cell order."""
+    if g.in_cell_order != 0:
+        return k
+    return g.sorted_index[k]
+
+
+@wp.func
 def part_span(g: NeighborGrid, part: int, bins: wp.vec2i) -> wp.vec2i:
     """The sorted slots [start, end) of bins [first, end) in part 0 (the sorted particles; in the
     split layout the fluid) or part 1 (the split layout's walls and dummies)."""
@@ -375,6 +388,35 @@ def _make_reach(reach):
     return pass_reach, static_reach
 
 
+def _make_start(spec):
+    """The dense grid's start of target i's sum (lane ``lane`` of its lanes): its initial value, and
+    which parts of the split layout it reads, [first_part, parts) (0: the fluid's spans, 1: the
+    walls' and dummies')."""
+    init = spec.init
+    data_type = spec.data_type
+    static_sums = spec.static_sums
+
+    @wp.func
+    def start_sum(g: NeighborGrid, c: Constants, d: data_type, i: int, q: wp.vec3, lane: int):
+        acc = init(c, d, i)
+        first_part = int(0)
+        parts = 1 + g.split
+        if wp.static(static_sums):
+            if g.split != 0 and i >= g.fluid_count:  # a wall: its static part is summed once
+                if g.static_pass != 0:  # summing it: the walls and dummies only
+                    first_part = 1
+                else:
+                    parts = 1
+                    if lane == 0:
+                        acc = acc + g.static_n[i]
+        if parts > 1 and first_part == 0:
+            if not statics_near(g, q):  # most of the fluid: one span per row
+                parts = 1
+        return acc, first_part, parts
+
+    return start_sum
+
+
 def _make_process(spec, grid):
     """The per-particle body of a pass: i's sum over its neighbours (lane ``lane`` of ``lanes``)."""
     visit = _make_visit(spec)
@@ -382,10 +424,10 @@ def _make_process(spec, grid):
     init = spec.init
     data_type = spec.data_type
     acc_type = spec.acc_type
-    static_sums = spec.static_sums
     same_reach = spec.reach == "build"
 
     if grid == "dense":
+        start_sum = _make_start(spec)
 
         @wp.func
         def visit_span(
@@ -394,10 +436,7 @@ def _make_process(spec, grid):
         ) -> acc_type:
             k = span[0]
             while k < span[1]:  # (a range() loop also tests its step's sign every iteration)
-                j = k
-                if g.in_cell_order == 0:
-                    j = g.sorted_index[k]
-                acc = visit(c, d, x, kind, i, xi, j, acc)
+                acc = visit(c, d, x, kind, i, xi, slot_particle(g, k), acc)
                 k += 1
             return acc
 
@@ -407,27 +446,14 @@ def _make_process(spec, grid):
             d: data_type, i: int, lane: int, lanes: int,
         ) -> acc_type:
             xi = x[i]
-            acc = init(c, d, i)
             # Everything in cell units. Only j's drift since the build needs the margin, so the
             # reach re + 0.2 l0 is one cell side: 3 cells per axis, fewer once clipped. The split
             # layout's walls and dummies never drift: their reach has no margin.
             q = (xi - g.origin) * g.inv_cell
+            acc, first_part, parts = start_sum(g, c, d, i, q, lane)
             rc = pass_reach(g, c) * g.inv_cell
             rs = static_reach(g, c) * g.inv_cell
             rows = stencil_rows(g, q, rc)
-            first_part = int(0)
-            parts = 1 + g.split
-            if wp.static(static_sums):
-                if g.split != 0 and i >= g.fluid_count:  # a wall: its static part is summed once
-                    if g.static_pass != 0:  # summing it: the walls and dummies only
-                        first_part = 1
-                    else:
-                        parts = 1
-                        if lane == 0:
-                            acc = acc + g.static_n[i]
-            if parts > 1 and first_part == 0:
-                if not statics_near(g, q):  # most of the fluid: one span per row
-                    parts = 1
             r = int(0)  # rows in turn: lane l of a particle's lanes reads rows l, l + lanes, ...
             for kz in range(rows[2], rows[3] + 1):
                 for ky in range(rows[0], rows[1] + 1):
@@ -589,9 +615,7 @@ def _make_kernel(spec, grid, search, module):
             k = g.bin_start[o + cell * g.x_bins] + t - cell * g.cell_lanes
             end = g.bin_start[o + (cell + 1) * g.x_bins]
             while k < end:
-                i = k
-                if g.in_cell_order == 0:
-                    i = g.sorted_index[k]
+                i = slot_particle(g, k)
                 if in_mask(kind[i], targets):
                     finish(c, d, i, x[i], process(g, x, kind, c, d, i, 0, 1))
                 k += g.cell_lanes
@@ -617,6 +641,156 @@ def _make_kernel(spec, grid, search, module):
         return kernel
 
     raise ValueError(f"unknown search {search!r}; expected one of {SEARCHES}")
+
+
+# The staged cell loop (Solver.set_staged_cells; CUDA's other form of the cell loop): per number of
+# dimensions, the threads of a block, the cubes of the x-row run it takes, and the candidates it
+# stages per neighbour row. A cube of side 2.3 l0 holds ~5 particles in 2D and ~12 in 3D, and a
+# row of cubes crosses 2 or 3 lattice lines per axis, so a staged row of (run + 2) cubes holds at
+# most ~126 at rest in either case; more than the capacity, and the rest is read from global memory.
+STAGE_BLOCK = {2: 128, 3: 64}
+STAGE_RUN = {2: 16, 3: 4}
+STAGE_CAPACITY = 128
+
+
+def stage_runs(dims, dimension: int) -> int:
+    """Runs of STAGE_RUN cubes along x over the grid of ``dims`` cells (each x-row: whole runs and
+    a shorter last one)."""
+    run = STAGE_RUN[dimension]
+    return -(-int(dims[0]) // run) * int(dims[1]) * int(dims[2])
+
+
+def _make_staged_kernel(spec, module, dimension, capacity):
+    """Pass ``spec`` in the seed's cell loop, with the neighbour cubes staged in shared memory.
+
+    The mapping (CUDA): a thread block takes a run of STAGE_RUN consecutive cubes of one x-row;
+    their particles are contiguous in the sorted order, and so are, in each of the 3^(d-1)
+    neighbouring x-rows (the row itself included), the particles of the cubes from one before
+    the run to one after it: every candidate of every particle of the run lies in those
+    3^(d-1) spans, for any reach up to one cube side (each pass's reach). The block first copies
+    the first ``capacity`` positions of each span into shared memory (``wp.tile_load``, all its
+    threads at once, coalesced), then its threads take the run's particles in turn, and each
+    reads its own clipped stencil (``row_bins``, the same spans in the same order as the other
+    loops) from the staged copy, and past the capacity from global memory. So the particles of
+    one cube, and of its run, share one fetch of their neighbour cubes: the seed's point. The
+    split layout's walls and dummies (their own spans, read by few particles) are not staged.
+
+    The CPU device runs a block as one thread (``wp.block_dim()`` is 1 there), which then walks
+    the whole run; Warp's CPU tiles share one buffer per process, so there it needs one solver
+    thread (Solver.set_staged_cells).
+    """
+    start_sum = _make_start(spec)
+    finish = spec.finish
+    targets = spec.targets
+    data_type = spec.data_type
+    acc_type = spec.acc_type
+    visit_at = _make_visit_at(spec)
+    pass_reach, static_reach = _make_reach(spec.reach)
+    same_reach = spec.reach == "build"
+    walls_are_targets = (int(targets) & ~int(MASK_FLUID)) != 0
+    rows_n = 3 ** (dimension - 1)
+    dz0 = 1 if dimension == 3 else 0  # the run's row among the staged rows across z
+    cap = int(capacity)
+    run = STAGE_RUN[dimension]
+
+    @wp.func
+    def visit_staged(
+        g: NeighborGrid, c: Constants, d: data_type, x: wp.array[wp.vec3], kind: wp.array[wp.int32],
+        i: int, xi: wp.vec3, span: wp.vec2i, stage: Any, base: int, start: int, acc: acc_type,
+    ) -> acc_type:
+        # slot k of the row's staged span sits at stage[base + k - start] up to the capacity
+        k = span[0]
+        while k < span[1]:
+            j = slot_particle(g, k)  # (not in cell order: nothing staged is read)
+            off = k - start
+            xj = wp.vec3()
+            if g.in_cell_order != 0 and off >= 0 and off < wp.static(cap):
+                xj = stage[base + off]
+            else:
+                xj = load_position(x, j)
+            acc = visit_at(c, d, kind, i, xi, j, xj, acc)
+            k += 1
+        return acc
+
+    @wp.func
+    def process_staged(
+        g: NeighborGrid, x: wp.array[wp.vec3], kind: wp.array[wp.int32], c: Constants,
+        d: data_type, i: int, stage: Any, xa: int, ky0: int, kz0: int,
+    ) -> acc_type:
+        # _make_process's dense body, one lane, with the run's spans read from the stage
+        xi = x[i]
+        q = (xi - g.origin) * g.inv_cell
+        acc, first_part, parts = start_sum(g, c, d, i, q, 0)
+        rc = pass_reach(g, c) * g.inv_cell
+        rs = static_reach(g, c) * g.inv_cell
+        rows = stencil_rows(g, q, rc)
+        for kz in range(rows[2], rows[3] + 1):
+            for ky in range(rows[0], rows[1] + 1):
+                bins = row_bins(g, q, rc, ky, kz)
+                if first_part == 0:
+                    r = (ky - ky0 + 1) + 3 * (kz - kz0 + wp.static(dz0))
+                    base = int(0)
+                    start = int(-wp.static(cap) - 1)  # a row outside the stage (never, within one cube side)
+                    if r >= 0 and r < wp.static(rows_n):  # the row's staged span starts at cube xa
+                        base = r * wp.static(cap)
+                        start = g.bin_start[((kz * g.dims[1] + ky) * g.dims[0] + xa) * g.x_bins]
+                    acc = visit_staged(g, c, d, x, kind, i, xi, part_span(g, 0, bins), stage, base, start, acc)
+                if parts > 1:
+                    if wp.static(not same_reach):
+                        bins = row_bins(g, q, rs, ky, kz)
+                    acc = visit_staged(g, c, d, x, kind, i, xi, part_span(g, 1, bins), stage, 0,
+                                       -wp.static(cap) - 1, acc)
+        return acc
+
+    @wp.func
+    def walk_run(
+        g: NeighborGrid, x: wp.array[wp.vec3], kind: wp.array[wp.int32], c: Constants,
+        d: data_type, part: int, first: int, end: int, lane: int, lanes: int, stage: Any,
+        xa: int, ky0: int, kz0: int,
+    ):
+        o = part * g.part_stride
+        k = g.bin_start[o + first * g.x_bins] + lane
+        stop = g.bin_start[o + end * g.x_bins]
+        while k < stop:
+            i = slot_particle(g, k)
+            if in_mask(kind[i], targets):
+                finish(c, d, i, x[i], process_staged(g, x, kind, c, d, i, stage, xa, ky0, kz0))
+            k += lanes
+
+    @wp.kernel(module=module, name=f"{spec.name}_dense_cell_loop_staged")
+    def kernel(
+        g: NeighborGrid, x: wp.array[wp.vec3], kind: wp.array[wp.int32], c: Constants,
+        d: data_type, team: Team,
+    ):
+        t = team.first + wp.tid() * team.stride
+        lanes = wp.block_dim()
+        lane = t % lanes
+        item = t // lanes
+        runs_x = (g.dims[0] + wp.static(run) - 1) // wp.static(run)
+        row = item // runs_x  # kz * dims_y + ky
+        x0 = (item - row * runs_x) * wp.static(run)
+        x1 = wp.min(x0 + wp.static(run), g.dims[0])
+        ky0 = row % g.dims[1]
+        kz0 = row // g.dims[1]
+        xa = wp.max(x0 - 1, 0)
+        stage = wp.tile_empty(shape=(wp.static(rows_n * cap),), dtype=wp.vec3, storage="shared")
+        for r in range(wp.static(rows_n)):
+            ky = ky0 + r % 3 - 1
+            kz = kz0 + r // 3 - wp.static(dz0)
+            a = int(0)
+            if ky >= 0 and ky < g.dims[1] and kz >= 0 and kz < g.dims[2]:
+                a = g.bin_start[((kz * g.dims[1] + ky) * g.dims[0] + xa) * g.x_bins]
+            # every thread of the block loads (the offset is the block's, the same for all)
+            wp.tile_assign(stage, wp.tile_load(x, shape=(wp.static(cap),), offset=(a,)), offset=(r * wp.static(cap),))
+        first = row * g.dims[0] + x0
+        end = row * g.dims[0] + x1
+        if g.static_pass == 0:
+            walk_run(g, x, kind, c, d, 0, first, end, lane, lanes, stage, xa, ky0, kz0)
+        if wp.static(walls_are_targets):  # else the static span holds no target
+            if g.split != 0:
+                walk_run(g, x, kind, c, d, 1, first, end, lane, lanes, stage, xa, ky0, kz0)
+
+    return kernel
 
 
 def _pass_kernel(module, name, data_type, one, looped, max_registers=None):
@@ -854,6 +1028,20 @@ def _make_record_kernel(spec, module, looped, padded):
 
 
 _CACHE = {}
+
+
+def staged_kernels(dimension: int, capacity: int = STAGE_CAPACITY) -> dict:
+    """The staged cell loop's pass kernels (_make_staged_kernel), by pass name, in a module of
+    their own per number of dimensions and capacity: only a solver that stages compiles them."""
+    key = ("staged", int(dimension), int(capacity))
+    if key not in _CACHE:
+        if dimension not in STAGE_RUN or capacity < 1:
+            raise ValueError(f"no staged cell loop for dimension {dimension} and capacity {capacity}")
+        suffix = "" if capacity == STAGE_CAPACITY else f"_cap{capacity}"
+        module = wp.get_module(f"mpswarp_dense_cell_loop_staged{dimension}d{suffix}")
+        module.options.update(_MODULE_OPTIONS)
+        _CACHE[key] = {spec.name: _make_staged_kernel(spec, module, dimension, capacity) for spec in PASSES}
+    return _CACHE[key]
 
 
 def neighbor_kernels(grid: str, search: str, looped: bool = False, padded: bool = True) -> dict:

@@ -20,7 +20,7 @@ from .kernels.common import (
     STATUS_SIZE,
     STATUS_STEP,
 )
-from .kernels.neighbors import PASSES, neighbor_kernels
+from .kernels.neighbors import PASSES, STAGE_BLOCK, STAGE_CAPACITY, neighbor_kernels, stage_runs, staged_kernels
 from .kernels import team as team_kernels
 from .kernels.team import SYNC_STRIDE, SYNC_TIMED_OUT, Team, solo_team, sync_header
 from .kernels.passes import (
@@ -333,6 +333,7 @@ class Solver:
         loop = "cell-loop" if self.search == "cell-loop" else "particle-loop"
         self._kernel_form = (source, loop)
         self.kernels = neighbor_kernels(source, loop, looped=not model.device.is_cuda)
+        self.staged = False  # the cell loop's staged form (set_staged_cells)
         phys = model.scene.physics
         self.viscous = model.scene.effective_viscosity > 0.0  # physical or artificial
         self.pmin = phys.pressure_gradient == "pmin"
@@ -450,7 +451,7 @@ class Solver:
             self.x4_star, self.x4_corr, self.x4_final = (wp.array(padded, dtype=wp.vec4, device=m.device)
                                                          for _ in range(3))
             self.u4_final = wp.zeros(m.particle_count, dtype=wp.vec4, device=m.device)
-        if m.device.is_cuda:
+        if m.device.is_cuda and not self.staged:
             self.kernels = neighbor_kernels(*self._kernel_form, padded=on)
         self._grid_state = None
         self.invalidate()
@@ -469,14 +470,50 @@ class Solver:
         data.n, data.p = g.static_n, wp.zeros(n, dtype=float, device=dev)
         with self._kept_grid_fields("split", "in_cell_order", "static_pass"):
             g.split, g.in_cell_order, g.static_pass = 1, 1, 1
+            block_dim = self.block_dim
             if self.search == "cell-loop":
-                dim, first = m.cell_count * g.cell_lanes, 0
+                (dim, block_dim), first = self._cell_items(), 0
             else:
                 dim, first = n - nf, nf
             if dim > 0:
                 team = solo_team(dim, first=first)
-                wp.launch(self.kernels["density"], dim=team.tasks, device=dev,
+                wp.launch(self.kernels["density"], dim=team.tasks, device=dev, block_dim=block_dim,
                           inputs=[g, self.x_star, m.particle_kind, m.constants, data, team])
+
+    def _cell_items(self) -> tuple[int, int]:
+        """The cell loop's items and threads per block: a group of cell_lanes threads per cube, or
+        (staged) a block per run of cubes, one thread per run on the CPU."""
+        m, g = self.model, self.neighbor_grid
+        if not self.staged:
+            return m.cell_count * g.cell_lanes, self.block_dim
+        block = STAGE_BLOCK[m.dimension] if m.device.is_cuda else 1
+        return stage_runs(m.grid_dims, m.dimension) * block, block
+
+    def set_staged_cells(self, on: bool, capacity: int | None = None) -> None:
+        """Run the cell loop in its staged form (``kernels/neighbors.py``, _make_staged_kernel):
+        a thread block per run of cubes along x, which copies its neighbour cubes' positions
+        into shared memory once and whose threads then read their candidates from there. Off
+        (the default) the cell loop runs a group of ``cell_lanes`` threads per cube, which
+        share their neighbour cubes through the L1 cache. The results are the same bit for bit
+        (the same pairs in the same order). ``capacity``: positions staged per neighbour row
+        (default ``STAGE_CAPACITY``; a smaller one reads more of them from global memory).
+
+        On the CPU device a block is one thread and Warp's tiles share one buffer per process,
+        so the staged form needs ``workers=1`` there (the tests run it so)."""
+        on = bool(on)
+        if on and self.search != "cell-loop":
+            raise ValueError("the staged form is the cell loop's: search = 'cell-loop'")
+        if on and not self.model.device.is_cuda and self.workers != 1:
+            raise ValueError("Warp's CPU tiles share one buffer per process: the staged cell loop "
+                             f"runs on one CPU thread (workers=1), not {self.workers}")
+        self.staged = on
+        if on:
+            self.kernels = staged_kernels(self.model.dimension, capacity or STAGE_CAPACITY)
+        else:
+            cuda = self.model.device.is_cuda
+            self.kernels = neighbor_kernels(*self._kernel_form, looped=not cuda,
+                                            padded=not cuda or self.x4_star is not None)
+        self.invalidate()
 
     @contextlib.contextmanager
     def _kept_grid_fields(self, *names: str):
@@ -856,9 +893,9 @@ class Solver:
         # The step's passes read the split layout; a pass over fluid targets then needs only the
         # fluid's slots (they come first).
         g.split = 1 if cell_order and self.split else 0
-        dim = m.particle_count
+        dim, block_dim = m.particle_count, self.block_dim
         if self.search == "cell-loop":
-            dim = m.cell_count * g.cell_lanes
+            dim, block_dim = self._cell_items()
         elif g.split and _TARGETS[name.split(":")[0]] == MASK_FLUID:
             dim = m.fluid_count
         # The step's passes over the lists claim their particles in chunks; the others take one
@@ -874,9 +911,10 @@ class Solver:
                       split_at and split_at * lanes)
             self._run(self.kernels[name + ":combine"], dim, [g, x, kind, m.constants, data], False, split_at)
         else:
-            self._run(self.kernels[name], dim, [g, x, kind, m.constants, data], claims, split_at)
+            self._run(self.kernels[name], dim, [g, x, kind, m.constants, data], claims, split_at, block_dim)
 
-    def _run(self, kernel, dim: int, inputs: list, claims: bool, split_at: int | None) -> None:
+    def _run(self, kernel, dim: int, inputs: list, claims: bool, split_at: int | None,
+             block_dim: int | None = None) -> None:
         """Launch a pass kernel over items [0, dim) (particles, or cubes for the cell loop), shared
         on the CPU by the solver's threads: claimed in chunks, or in fixed ranges (of
         [0, split_at) and of [split_at, dim) each, if given; strided for the cell loop). Each
@@ -903,8 +941,8 @@ class Solver:
                 for lo, hi in ((0, split_at), (split_at, dim)) if split_at else ((0, dim),):
                     a, b = lo + (hi - lo) * w // self.workers, lo + (hi - lo) * (w + 1) // self.workers
                     ranges[w].append((a, 1, b - a))
-        self._launch_ranges(kernel, dim, args, chunk=CPU_PARTICLES_PER_CHUNK, block_dim=self.block_dim,
-                            ranges=ranges)
+        self._launch_ranges(kernel, dim, args, chunk=CPU_PARTICLES_PER_CHUNK,
+                            block_dim=block_dim or self.block_dim, ranges=ranges)
 
     def _launch_ranges(self, kernel, dim: int, args, chunk: int = 1, block_dim: int = 256, ranges=None) -> None:
         """Launch a kernel that takes a Team after its inputs over items [0, dim): on CUDA a thread
