@@ -323,9 +323,10 @@ def row_bins(g: NeighborGrid, q: wp.vec3, rc: float, ky: int, kz: int) -> wp.vec
 @wp.func
 def slot_particle(g: NeighborGrid, k: int) -> int:
     """The particle at sorted slot k: k itself once the particles are in cell order."""
-    if g.in_cell_order != 0:
-        return k
-    return g.sorted_index[k]
+    j = k
+    if g.in_cell_order == 0:
+        j = g.sorted_index[k]
+    return j
 
 
 @wp.func
@@ -388,17 +389,15 @@ def _make_reach(reach):
     return pass_reach, static_reach
 
 
-def _make_start(spec):
-    """The dense grid's start of target i's sum (lane ``lane`` of its lanes): its initial value, and
-    which parts of the split layout it reads, [first_part, parts) (0: the fluid's spans, 1: the
-    walls' and dummies')."""
-    init = spec.init
-    data_type = spec.data_type
+def _make_parts(spec):
+    """Which parts of the split layout target i reads in the dense grid, [first_part, parts) (0:
+    the fluid's spans, 1: the walls' and dummies'), and its sum ``acc`` so far (lane ``lane`` of
+    its lanes) with a wall's static part, if summed once, added."""
+    acc_type = spec.acc_type
     static_sums = spec.static_sums
 
     @wp.func
-    def start_sum(g: NeighborGrid, c: Constants, d: data_type, i: int, q: wp.vec3, lane: int):
-        acc = init(c, d, i)
+    def start_parts(g: NeighborGrid, i: int, q: wp.vec3, lane: int, acc: acc_type):
         first_part = int(0)
         parts = 1 + g.split
         if wp.static(static_sums):
@@ -412,9 +411,9 @@ def _make_start(spec):
         if parts > 1 and first_part == 0:
             if not statics_near(g, q):  # most of the fluid: one span per row
                 parts = 1
-        return acc, first_part, parts
+        return first_part, parts, acc
 
-    return start_sum
+    return start_parts
 
 
 def _make_process(spec, grid):
@@ -424,10 +423,10 @@ def _make_process(spec, grid):
     init = spec.init
     data_type = spec.data_type
     acc_type = spec.acc_type
+    static_sums = spec.static_sums
     same_reach = spec.reach == "build"
 
     if grid == "dense":
-        start_sum = _make_start(spec)
 
         @wp.func
         def visit_span(
@@ -436,7 +435,10 @@ def _make_process(spec, grid):
         ) -> acc_type:
             k = span[0]
             while k < span[1]:  # (a range() loop also tests its step's sign every iteration)
-                acc = visit(c, d, x, kind, i, xi, slot_particle(g, k), acc)
+                j = k
+                if g.in_cell_order == 0:
+                    j = g.sorted_index[k]
+                acc = visit(c, d, x, kind, i, xi, j, acc)
                 k += 1
             return acc
 
@@ -446,14 +448,30 @@ def _make_process(spec, grid):
             d: data_type, i: int, lane: int, lanes: int,
         ) -> acc_type:
             xi = x[i]
+            acc = init(c, d, i)
             # Everything in cell units. Only j's drift since the build needs the margin, so the
             # reach re + 0.2 l0 is one cell side: 3 cells per axis, fewer once clipped. The split
             # layout's walls and dummies never drift: their reach has no margin.
             q = (xi - g.origin) * g.inv_cell
-            acc, first_part, parts = start_sum(g, c, d, i, q, lane)
             rc = pass_reach(g, c) * g.inv_cell
             rs = static_reach(g, c) * g.inv_cell
             rows = stencil_rows(g, q, rc)
+            # (_make_parts's body, kept inline here: the passes over the lists inline this function
+            # as their fallback, and through the helper ptxas allots them other registers and
+            # spills, gradient_list 160/208 bytes against 152/200, untimed on a GPU)
+            first_part = int(0)
+            parts = 1 + g.split
+            if wp.static(static_sums):
+                if g.split != 0 and i >= g.fluid_count:  # a wall: its static part is summed once
+                    if g.static_pass != 0:  # summing it: the walls and dummies only
+                        first_part = 1
+                    else:
+                        parts = 1
+                        if lane == 0:
+                            acc = acc + g.static_n[i]
+            if parts > 1 and first_part == 0:
+                if not statics_near(g, q):  # most of the fluid: one span per row
+                    parts = 1
             r = int(0)  # rows in turn: lane l of a particle's lanes reads rows l, l + lanes, ...
             for kz in range(rows[2], rows[3] + 1):
                 for ky in range(rows[0], rows[1] + 1):
@@ -651,6 +669,10 @@ def _make_kernel(spec, grid, search, module):
 STAGE_BLOCK = {2: 128, 3: 64}
 STAGE_RUN = {2: 16, 3: 4}
 STAGE_CAPACITY = 128
+# A staged pass's most registers per thread: at 64 threads a block, shared memory (~15 KB a block
+# in 3D) already holds a multiprocessor of sm_90 to 14 blocks, 28 warps, and up to 72 registers
+# keep that many (kernel_resources_sm90.md); uncapped, the 3D density pass took 88.
+STAGE_MAX_REGISTERS = 72
 
 
 def stage_runs(dims, dimension: int) -> int:
@@ -679,7 +701,8 @@ def _make_staged_kernel(spec, module, dimension, capacity):
     the whole run; Warp's CPU tiles share one buffer per process, so there it needs one solver
     thread (Solver.set_staged_cells).
     """
-    start_sum = _make_start(spec)
+    init = spec.init
+    start_parts = _make_parts(spec)
     finish = spec.finish
     targets = spec.targets
     data_type = spec.data_type
@@ -719,11 +742,12 @@ def _make_staged_kernel(spec, module, dimension, capacity):
     ) -> acc_type:
         # _make_process's dense body, one lane, with the run's spans read from the stage
         xi = x[i]
+        acc = init(c, d, i)
         q = (xi - g.origin) * g.inv_cell
-        acc, first_part, parts = start_sum(g, c, d, i, q, 0)
         rc = pass_reach(g, c) * g.inv_cell
         rs = static_reach(g, c) * g.inv_cell
         rows = stencil_rows(g, q, rc)
+        first_part, parts, acc = start_parts(g, i, q, 0, acc)
         for kz in range(rows[2], rows[3] + 1):
             for ky in range(rows[0], rows[1] + 1):
                 bins = row_bins(g, q, rc, ky, kz)
@@ -757,7 +781,7 @@ def _make_staged_kernel(spec, module, dimension, capacity):
                 finish(c, d, i, x[i], process_staged(g, x, kind, c, d, i, stage, xa, ky0, kz0))
             k += lanes
 
-    @wp.kernel(module=module, name=f"{spec.name}_dense_cell_loop_staged")
+    @wp.kernel(module=module, name=f"{spec.name}_dense_cell_loop_staged", cuda_max_registers=STAGE_MAX_REGISTERS)
     def kernel(
         g: NeighborGrid, x: wp.array[wp.vec3], kind: wp.array[wp.int32], c: Constants,
         d: data_type, team: Team,
