@@ -797,17 +797,28 @@ def _make_staged_kernel(spec, module, dimension, capacity):
         ky0 = row % g.dims[1]
         kz0 = row // g.dims[1]
         xa = wp.max(x0 - 1, 0)
+        first = row * g.dims[0] + x0
+        end = row * g.dims[0] + x1
+        # A run with no particle (most runs of the box above the fluid, once it has collapsed)
+        # stages nothing. Every test below is the block's own, so its threads take the same
+        # branches and all reach the cooperative loads, or none does.
+        held = int(0)
+        if g.static_pass == 0:
+            held = g.bin_start[end * g.x_bins] - g.bin_start[first * g.x_bins]
+        if wp.static(walls_are_targets):
+            if g.split != 0:
+                o = g.part_stride
+                held += g.bin_start[o + end * g.x_bins] - g.bin_start[o + first * g.x_bins]
+        if held == 0:
+            return
         stage = wp.tile_empty(shape=(wp.static(rows_n * cap),), dtype=wp.vec3, storage="shared")
         for r in range(wp.static(rows_n)):
             ky = ky0 + r % 3 - 1
             kz = kz0 + r // 3 - wp.static(dz0)
-            a = int(0)
-            if ky >= 0 and ky < g.dims[1] and kz >= 0 and kz < g.dims[2]:
+            if ky >= 0 and ky < g.dims[1] and kz >= 0 and kz < g.dims[2]:  # else never read
                 a = g.bin_start[((kz * g.dims[1] + ky) * g.dims[0] + xa) * g.x_bins]
-            # every thread of the block loads (the offset is the block's, the same for all)
-            wp.tile_assign(stage, wp.tile_load(x, shape=(wp.static(cap),), offset=(a,)), offset=(r * wp.static(cap),))
-        first = row * g.dims[0] + x0
-        end = row * g.dims[0] + x1
+                staged_row = wp.tile_load(x, shape=(wp.static(cap),), offset=(a,))
+                wp.tile_assign(stage, staged_row, offset=(r * wp.static(cap),))
         if g.static_pass == 0:
             walk_run(g, x, kind, c, d, 0, first, end, lane, lanes, stage, xa, ky0, kz0)
         if wp.static(walls_are_targets):  # else the static span holds no target
