@@ -101,8 +101,9 @@ def main():
     ap.add_argument("--flow-time", type=float, default=0.3,
                     help="simulated time of the mid-flow timing of the large dam_break_3d [s]")
     ap.add_argument("--quick", action="store_true",
-                    help="for little device time (an estimated 3 min): production, without the padded copies, the cell loop's two "
-                         "forms and the baseline from rest, the first two in mid-flow with production's breakdown; no other tables")
+                    help="for little device time (an estimated 3 min): production, without the padded copies, "
+                         "the cell loop's two forms and the baseline from rest, the first two in mid-flow with "
+                         "production's breakdown; no other tables")
     args = ap.parse_args()
     wp.config.log_level = wp.LOG_WARNING
     dev = wp.get_device(args.device)

@@ -752,13 +752,18 @@ def _make_staged_kernel(spec, module, dimension, capacity):
             for ky in range(rows[0], rows[1] + 1):
                 bins = row_bins(g, q, rc, ky, kz)
                 if first_part == 0:
-                    r = (ky - ky0 + 1) + 3 * (kz - kz0 + wp.static(dz0))
+                    # A row beyond the staged ones (a reach a rounding above one cube side) reads
+                    # global memory: start past every slot.
+                    dy = ky - ky0
+                    dz = kz - kz0
                     base = int(0)
-                    start = int(-wp.static(cap) - 1)  # a row outside the stage (never, within one cube side)
-                    if r >= 0 and r < wp.static(rows_n):  # the row's staged span starts at cube xa
-                        base = r * wp.static(cap)
+                    start = int(-wp.static(cap) - 1)
+                    if dy >= -1 and dy <= 1 and dz >= -wp.static(dz0) and dz <= wp.static(dz0):
+                        base = ((dy + 1) + 3 * (dz + wp.static(dz0))) * wp.static(cap)
+                        # the row's staged span starts at cube xa (as the kernel loaded it)
                         start = g.bin_start[((kz * g.dims[1] + ky) * g.dims[0] + xa) * g.x_bins]
-                    acc = visit_staged(g, c, d, x, kind, i, xi, part_span(g, 0, bins), stage, base, start, acc)
+                    span = part_span(g, 0, bins)
+                    acc = visit_staged(g, c, d, x, kind, i, xi, span, stage, base, start, acc)
                 if parts > 1:
                     if wp.static(not same_reach):
                         bins = row_bins(g, q, rs, ky, kz)
@@ -781,7 +786,8 @@ def _make_staged_kernel(spec, module, dimension, capacity):
                 finish(c, d, i, x[i], process_staged(g, x, kind, c, d, i, stage, xa, ky0, kz0))
             k += lanes
 
-    @wp.kernel(module=module, name=f"{spec.name}_dense_cell_loop_staged", cuda_max_registers=STAGE_MAX_REGISTERS)
+    @wp.kernel(module=module, name=f"{spec.name}_dense_cell_loop_staged",
+               cuda_max_registers=STAGE_MAX_REGISTERS)
     def kernel(
         g: NeighborGrid, x: wp.array[wp.vec3], kind: wp.array[wp.int32], c: Constants,
         d: data_type, team: Team,

@@ -20,7 +20,8 @@ from .kernels.common import (
     STATUS_SIZE,
     STATUS_STEP,
 )
-from .kernels.neighbors import PASSES, STAGE_BLOCK, STAGE_CAPACITY, neighbor_kernels, stage_runs, staged_kernels
+from .kernels.neighbors import (PASSES, STAGE_BLOCK, STAGE_CAPACITY, neighbor_kernels, stage_runs,
+                                staged_kernels)
 from .kernels import team as team_kernels
 from .kernels.team import SYNC_STRIDE, SYNC_TIMED_OUT, Team, solo_team, sync_header
 from .kernels.passes import (

@@ -13,11 +13,12 @@ from conftest import small_scene
 A = 0.146  # dam_break_2d's column width [m]
 
 
-def trajectory(scene, device, staged, capacity=None, steps=30):
+def trajectory(scene, device, staged, capacity=None, steps=30, reach_scale=1.0):
     # On the CPU the staged form needs one solver thread (Warp's CPU tiles share one buffer).
     sim = mpswarp.Simulation(scene, device=device, search="cell-loop", workers=1)
     if staged:
         sim.solver.set_staged_cells(True, capacity)
+    sim.solver.neighbor_grid.query_radius *= reach_scale  # the viscosity pass's reach
     x0 = sim.fluid_positions()
     sim.step(steps)
     assert sim.retired_count == 0
@@ -49,3 +50,14 @@ def test_staged_cells_need_the_cell_loop_and_one_cpu_thread():
     sim = mpswarp.Simulation(scene, device="cpu", search="cell-loop", workers=2)
     with pytest.raises(ValueError, match="workers=1"):
         sim.solver.set_staged_cells(True)
+
+
+def test_staged_rows_beyond_the_stage_read_global_memory(device):
+    """A reach beyond one cube side (here the viscosity pass's, 1.6 cube sides) reaches rows two
+    cubes away, which no block stages: they must be read from global memory, not mistaken for a
+    staged row."""
+    scene = small_scene("dam_break_3d", particle_spacing=0.04)
+    _, x_ref, u_ref, _ = trajectory(scene, device, staged=False, steps=10, reach_scale=1.6)
+    _, x, u, _ = trajectory(scene, device, staged=True, steps=10, reach_scale=1.6)
+    np.testing.assert_array_equal(x, x_ref)
+    np.testing.assert_array_equal(u, u_ref)
