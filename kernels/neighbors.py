@@ -669,10 +669,6 @@ def _make_kernel(spec, grid, search, module):
 STAGE_BLOCK = {2: 128, 3: 64}
 STAGE_RUN = {2: 16, 3: 4}
 STAGE_CAPACITY = 128
-# A staged pass's most registers per thread: at 64 threads a block, shared memory (~15 KB a block
-# in 3D) already holds a multiprocessor of sm_90 to 14 blocks, 28 warps, and up to 72 registers
-# keep that many (kernel_resources_sm90.md); uncapped, the 3D density pass took 88.
-STAGE_MAX_REGISTERS = 72
 
 
 def stage_runs(dims, dimension: int) -> int:
@@ -786,8 +782,7 @@ def _make_staged_kernel(spec, module, dimension, capacity):
                 finish(c, d, i, x[i], process_staged(g, x, kind, c, d, i, stage, xa, ky0, kz0))
             k += lanes
 
-    @wp.kernel(module=module, name=f"{spec.name}_dense_cell_loop_staged",
-               cuda_max_registers=STAGE_MAX_REGISTERS)
+    @wp.kernel(module=module, name=f"{spec.name}_dense_cell_loop_staged")
     def kernel(
         g: NeighborGrid, x: wp.array[wp.vec3], kind: wp.array[wp.int32], c: Constants,
         d: data_type, team: Team,
@@ -1081,6 +1076,9 @@ def staged_kernels(dimension: int, capacity: int = STAGE_CAPACITY) -> dict:
         suffix = "" if capacity == STAGE_CAPACITY else f"_cap{capacity}"
         module = wp.get_module(f"mpswarp_dense_cell_loop_staged{dimension}d{suffix}")
         module.options.update(_MODULE_OPTIONS)
+        # the block the solver launches on CUDA (Warp builds a module per block size, and this one
+        # is what an ahead-of-time build, such as kernel_resources.py's, compiles)
+        module.options["block_dim"] = STAGE_BLOCK[dimension]
         _CACHE[key] = {spec.name: _make_staged_kernel(spec, module, dimension, capacity) for spec in PASSES}
     return _CACHE[key]
 
