@@ -11,7 +11,8 @@
   (every pass reads the grid), with whole cubes (x_bins = 1, the seed's stencil, no lists), and
   the seed's cell loop in its two CUDA forms (a group of lanes per cube; staged, a thread block
   per run of cubes with the neighbour cubes' positions in shared memory); from rest, and
-  production, no padded copies, the other layout, no lists and baseline again in mid-flow;
+  production, no padded copies, the other layout, no lists, the cell loop's two forms and
+  baseline again in mid-flow;
 - baseline: wp.HashGrid queries in original particle order, one thread per particle, kernels
   launched one by one (no graph).
 
@@ -163,6 +164,9 @@ def main():
               f"layout, the padded copies and the block size change no result; rows, slabs, the cell loop (whole-cell "
               f"rows) and the hash grid change the summation order: float32 rounding, "
               f"{abs(x_prod - x_base).max():.2e} m against the baseline).", ""]
+    x_cells = [x for label, _, x in rows if label in (cells[0][0], cells[1][0])]
+    lines += [f"The cell loop's two forms end {abs(x_cells[0] - x_cells[1]).max():.2e} m apart (0: bit for bit, as "
+              "they should: the same pairs in the same order).", ""]
 
     out = RESULTS / f"gpu_step_{dev.alias.replace(':', '')}{'_quick' if args.quick else ''}.md"
     write_table(out, lines)  # after every table: a run cut short keeps what it measured
@@ -170,7 +174,8 @@ def main():
     # The same size in mid-flow: the table above starts from rest (the column still standing),
     # and a step costs more once the column has collapsed and spread.
     flow_rows = []
-    for variant in (production, plain) if args.quick else (production, plain, other_layout, no_lists, baseline):
+    for variant in (production, plain) if args.quick else (production, plain, other_layout, no_lists, *cells,
+                                                                baseline):
         label, kwargs, change = variant
         sim = mpswarp.Simulation(scene, device=dev, **kwargs)
         if change is not None:
