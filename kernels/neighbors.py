@@ -782,7 +782,10 @@ def _make_staged_kernel(spec, module, dimension, capacity):
                 finish(c, d, i, x[i], process_staged(g, x, kind, c, d, i, stage, xa, ky0, kz0))
             k += lanes
 
-    @wp.kernel(module=module, name=f"{spec.name}_dense_cell_loop_staged")
+    # No grid-stride loop: a block takes one run. A block that looped would restage the next run
+    # while its slower threads still read this one's stage (a shared tile's writes sync after,
+    # not before).
+    @wp.kernel(module=module, name=f"{spec.name}_dense_cell_loop_staged", grid_stride=False)
     def kernel(
         g: NeighborGrid, x: wp.array[wp.vec3], kind: wp.array[wp.int32], c: Constants,
         d: data_type, team: Team,
