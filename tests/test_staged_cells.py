@@ -13,9 +13,9 @@ from conftest import small_scene
 A = 0.146  # dam_break_2d's column width [m]
 
 
-def trajectory(scene, device, staged, capacity=None, steps=30, reach_scale=1.0):
+def trajectory(scene, device, staged, capacity=None, steps=30, reach_scale=1.0, split_layout=None):
     # On the CPU the staged form needs one solver thread (Warp's CPU tiles share one buffer).
-    sim = mpswarp.Simulation(scene, device=device, search="cell-loop", workers=1)
+    sim = mpswarp.Simulation(scene, device=device, search="cell-loop", workers=1, split_layout=split_layout)
     if staged:
         sim.solver.set_staged_cells(True, capacity)
     sim.solver.neighbor_grid.query_radius *= reach_scale  # the viscosity pass's reach
@@ -27,14 +27,15 @@ def trajectory(scene, device, staged, capacity=None, steps=30, reach_scale=1.0):
     return x0, sim.fluid_positions(), sim.fluid_velocities(), counts
 
 
-@pytest.mark.parametrize("name,l0,capacity", [
-    ("dam_break_2d", A / 10, None),  # the default capacity: every candidate staged
-    ("dam_break_3d", 0.04, 8),  # a row's first 8 candidates staged, the rest from global memory
+@pytest.mark.parametrize("name,l0,capacity,split_layout", [
+    ("dam_break_2d", A / 10, None, None),  # the default capacity: every candidate staged
+    ("dam_break_2d", A / 10, None, False),  # every particle sorted: walls and dummies staged too
+    ("dam_break_3d", 0.04, 8, None),  # a row's first 8 candidates staged, the rest from global memory
 ])
-def test_staged_cell_loop_is_the_cell_loop_bit_for_bit(name, l0, capacity, device):
+def test_staged_cell_loop_is_the_cell_loop_bit_for_bit(name, l0, capacity, split_layout, device):
     scene = small_scene(name, particle_spacing=l0)
-    x0, x_ref, u_ref, counts_ref = trajectory(scene, device, staged=False)
-    _, x, u, counts = trajectory(scene, device, staged=True, capacity=capacity)
+    x0, x_ref, u_ref, counts_ref = trajectory(scene, device, staged=False, split_layout=split_layout)
+    _, x, u, counts = trajectory(scene, device, staged=True, capacity=capacity, split_layout=split_layout)
     assert np.abs(x_ref - x0).max() > 0.01 * l0  # the column has started to fall
     np.testing.assert_array_equal(x, x_ref)
     np.testing.assert_array_equal(u, u_ref)
