@@ -7,8 +7,9 @@ memory. This compiles the production CUDA modules (and the cell loop's two CUDA 
 with Warp's NVRTC (no GPU needed), assembles them with NVIDIA's ``ptxas -v`` and writes, per
 kernel: registers, spill stores and loads, stack, shared memory (static, and the dynamic that
 Warp launches a kernel with for its shared tiles), and the warps per SM that the register file
-and shared memory allow at 64, 128 and 256 threads per block. It does not time anything: a cap is settled by
-``benchmarks/register_caps.py`` on a GPU; this shows what a cap does to spills and occupancy first.
+and shared memory allow at 64, 128 and 256 threads per block. It does not time anything: a cap is
+settled by ``benchmarks/register_caps.py`` on a GPU; this shows what a cap does to spills and
+occupancy first.
 
 ``ptxas`` comes from a CUDA toolkit, or from PyPI without one (``pip install nvidia-cuda-nvcc``:
 it must be at least as new as the PTX that Warp's NVRTC writes).

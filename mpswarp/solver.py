@@ -333,8 +333,8 @@ class Solver:
         source = "all-pairs" if self.search == "all-pairs" else self.grid
         loop = "cell-loop" if self.search == "cell-loop" else "particle-loop"
         self._kernel_form = (source, loop)
-        self.kernels = neighbor_kernels(source, loop, looped=not model.device.is_cuda)
         self.staged = False  # the cell loop's staged form (set_staged_cells)
+        self._stage_capacity = STAGE_CAPACITY
         phys = model.scene.physics
         self.viscous = model.scene.effective_viscosity > 0.0  # physical or artificial
         self.pmin = phys.pressure_gradient == "pmin"
@@ -392,7 +392,9 @@ class Solver:
         self.u_pred = wp.zeros(n, dtype=wp.vec3, device=dev) if self.reorder else self.u_star
         self.x4_star = self.x4_corr = self.x4_final = self.u4_final = None
         if dev.is_cuda and self.reorder:
-            self.set_padded_copies(True)
+            self.set_padded_copies(True)  # (which selects the kernels of that form)
+        else:
+            self._select_kernels()
         self._primed = True  # the step now running started from a state no step wrote (_prime)
         # The state whose positions the grid (and the lists) were last built from by a step (at
         # its r*), for the next step's viscosity pass; None: the next step builds one first.
@@ -452,8 +454,8 @@ class Solver:
             self.x4_star, self.x4_corr, self.x4_final = (wp.array(padded, dtype=wp.vec4, device=m.device)
                                                          for _ in range(3))
             self.u4_final = wp.zeros(m.particle_count, dtype=wp.vec4, device=m.device)
-        if m.device.is_cuda and not self.staged:
-            self.kernels = neighbor_kernels(*self._kernel_form, padded=on)
+        if m.device.is_cuda:  # (the CPU's looped form reads x either way; tests swap in CUDA's)
+            self._select_kernels()
         self._grid_state = None
         self.invalidate()
 
@@ -508,13 +510,21 @@ class Solver:
             raise ValueError("Warp's CPU tiles share one buffer per process: the staged cell loop "
                              f"runs on one CPU thread (workers=1), not {self.workers}")
         self.staged = on
-        if on:
-            self.kernels = staged_kernels(self.model.dimension, capacity or STAGE_CAPACITY)
+        self._stage_capacity = capacity or STAGE_CAPACITY
+        self._select_kernels()
+        self.invalidate()
+
+    def _select_kernels(self) -> None:
+        """The pass kernels of the solver's configuration: the staged cell loop's, or the
+        configuration's module in the device's form (CUDA: with or without the padded copies;
+        the CPU's looped form reads x, whichever)."""
+        m = self.model
+        if self.staged:
+            self.kernels = staged_kernels(m.dimension, self._stage_capacity)
         else:
-            cuda = self.model.device.is_cuda
+            cuda = m.device.is_cuda
             self.kernels = neighbor_kernels(*self._kernel_form, looped=not cuda,
                                             padded=not cuda or self.x4_star is not None)
-        self.invalidate()
 
     @contextlib.contextmanager
     def _kept_grid_fields(self, *names: str):
