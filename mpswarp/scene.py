@@ -24,6 +24,10 @@ COURANT_POLICIES = ("error", "adapt")
 FLUID_SHAPES = ("box", "ball")
 VELOCITY_COURANT_LIMIT = 0.2  # u_max dt < 0.2 l0 (METHOD.md): also the grid's margin
 SOUND_COURANT_LIMIT = 1.0  # c dt < l0
+# The most steps a run may need to reach its end time: far beyond any real run (a billion steps
+# take days on a GPU), and what a scene whose time step is absurdly small (a huge gravity or sound
+# speed) would need, which would otherwise run without end.
+MAX_STEPS = 1e9
 
 
 @dataclass
@@ -510,5 +514,11 @@ def _validate(s: Scene) -> None:
             raise SceneError("numerics.time_step",
                              f"{broken}; lower it, or set numerics.on_courant_violation = 'adapt'")
     dt = s.time_step
+    steps = n.end_time / dt
+    if steps > MAX_STEPS:
+        raise SceneError("numerics.end_time",
+                         f"needs {steps:.3g} steps of dt = {dt:.3g} s to reach {n.end_time:g} s, more than "
+                         f"{MAX_STEPS:.0e} (c = {s.sound_speed:.4g} m/s, l0 = {l0:g} m): check physics.gravity, "
+                         f"the sound speed and particle_spacing")
     if dt * n.output_fps > 1.0:
         raise SceneError("numerics.output_fps", f"a frame (1/{n.output_fps:g} s) is shorter than one step (dt = {dt:g} s)")

@@ -84,6 +84,13 @@ def test_time_step_breaking_velocity_courant():
     refuse(d, "numerics.time_step", ["u_max dt < 0.2 l0"])
 
 
+def test_time_step_too_small_to_finish():
+    # gravity 1e30 m/s^2: c = 10 sqrt(2 g H) ~ 3e15 m/s, so dt ~ 3e-18 s and 1e16 steps to the end
+    d = base()
+    d["physics"]["gravity"] = [0.0, -1.0e30]
+    refuse(d, "numerics.end_time", ["steps of dt", "more than 1e+09", "physics.gravity"])
+
+
 def test_courant_numbers_out_of_range():
     d = base()
     d["numerics"]["courant_sound"] = 1.5
