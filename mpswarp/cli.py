@@ -68,6 +68,13 @@ def _make_simulation(args):
         if not args.end_time > 0:
             raise SceneError("--end-time", f"must be positive, got {args.end_time}")
         scene = scene.with_overrides(end_time=args.end_time)
+    grid = args.grid or scene.numerics.grid
+    if (args.search or scene.numerics.search) == "cell-loop" and grid != "dense":
+        if args.search:
+            raise SceneError("--search", f"the cell loop walks the dense grid's cells, and the grid is {grid!r} "
+                                         f"(the scene's or --grid's): add --grid dense")
+        raise SceneError("--grid", f"the scene's search is the cell loop, which walks the dense grid's cells: "
+                                   f"add --search particle-loop for the {grid!r} grid")
     if args.device is not None:
         try:
             wp.get_device(args.device)

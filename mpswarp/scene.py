@@ -318,9 +318,12 @@ def load_scene(path: str | Path) -> Scene:
     """Read and validate a TOML scene file."""
     path = Path(path)
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8")  # TOML is UTF-8, whatever the locale's encoding
     except OSError as e:
         raise SceneError("", f"cannot read scene file {path}: {e.strerror}") from None
+    except UnicodeDecodeError as e:
+        raise SceneError("", f"{path.name} is not UTF-8 text, as TOML must be: byte {e.object[e.start]:#04x} "
+                             f"at offset {e.start}") from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:

@@ -33,6 +33,7 @@ def test_scenes_listing(capsys):
     (["run", "no_such_scene"], "no scene file or built-in scene"),
     (["run", "hydrostatic_2d", "--end-time", "-1"], "--end-time"),
     (["run", "hydrostatic_2d", "--device", "cuda:7"], "--device"),
+    (["run", "hydrostatic_2d", "--grid", "hash", "--search", "cell-loop"], "--search: the cell loop"),
 ])
 def test_errors_are_one_line_exit_2(args, words, capsys):
     assert main(args) == 2

@@ -140,6 +140,13 @@ def test_malformed_toml(tmp_path):
         mpswarp.load_scene(p)
 
 
+def test_scene_file_not_utf8(tmp_path):
+    p = tmp_path / "latin1.toml"
+    p.write_bytes('name = "d\u00e9j\u00e0"\n'.encode("latin-1"))
+    with pytest.raises(SceneError, match="not UTF-8 text.*0xe9"):
+        mpswarp.load_scene(p)
+
+
 def test_unknown_scene_name():
     with pytest.raises(SceneError, match="built-in"):
         mpswarp.resolve_scene("no_such_scene")
