@@ -6,6 +6,7 @@ spacing outside the outermost fluid particles and half a spacing inside the firs
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -30,6 +31,26 @@ def lattice_constants(dimension: int, re_over_l0: float) -> tuple[float, float]:
     w = re_over_l0 / r - 1.0
     n0 = float(w.sum())
     return n0, float((r * r * w).sum() / n0)
+
+
+@functools.lru_cache(maxsize=None)
+def viscosity_limit(dimension: int, re_over_l0: float) -> float:
+    """The largest nu dt / l0^2 at which the explicit viscosity step (seed eqs. 6-7) is stable on
+    a perfect lattice: a velocity mode of wave vector k decays per step by nu dt times
+    2d / (lambda0 n0) sum_j w_j (1 - cos(k . r_j)), and an explicit step overshoots past 2; the
+    largest over k (sampled on 33 points per axis of [0, pi / l0], corners included)."""
+    reach = int(math.ceil(re_over_l0))
+    axis = np.arange(-reach, reach + 1, dtype=np.float64)
+    offsets = np.stack(np.meshgrid(*([axis] * dimension), indexing="ij"), axis=-1).reshape(-1, dimension)
+    r = np.sqrt((offsets * offsets).sum(axis=1))
+    near = (r > 0.0) & (r < re_over_l0)
+    offsets, r = offsets[near], r[near]
+    w = re_over_l0 / r - 1.0
+    n0, lambda0 = lattice_constants(dimension, re_over_l0)
+    k = np.linspace(0.0, math.pi, 33)
+    waves = np.stack(np.meshgrid(*([k] * dimension), indexing="ij"), axis=-1).reshape(-1, dimension)
+    symbol = ((1.0 - np.cos(waves @ offsets.T)) * w).sum(axis=1).max()
+    return float(2.0 / (2 * dimension / (lambda0 * n0) * symbol))
 
 
 def _site_range(lo: float, hi: float, origin: float, l0: float) -> tuple[int, int]:
@@ -64,13 +85,13 @@ def _shell_count(inner: list[int], layers: int, dim: int) -> int:
 
 
 def count_particles(scene: Scene) -> ParticleCounts:
-    """Particle counts of a scene, computed without generating the particles (balls excepted)."""
+    """Particle counts of a scene, computed without generating the particles."""
     d, l0 = scene.dimension, scene.l0
     origin = scene.tank.min
     fluid = len(scene.particle)
     for b in scene.fluid:
         if b.shape == "ball":
-            fluid += len(_fluid_sites(b, origin, l0, d))
+            fluid += _ball_site_count(b, origin, l0, d)
             continue
         fluid += math.prod(max(0, hi - lo) for lo, hi in
                            (_site_range(b.min[a], b.max[a], origin[a], l0) for a in range(d)))
@@ -109,16 +130,67 @@ def _box_sites(lo_idx, hi_idx, dim):
     return np.stack([g.ravel() for g in grids], axis=1)
 
 
+def _in_block(block, sites, origin, l0: float) -> np.ndarray:
+    """Which of the lattice sites (indices, within the block's box) a block holds: all of them for
+    a box, those in the inscribed ball (ellipse) for ``shape = "ball"``."""
+    if getattr(block, "shape", "box") != "ball":
+        return np.ones(len(sites), dtype=bool)
+    centre = 0.5 * (np.asarray(block.min) + np.asarray(block.max))
+    radius = 0.5 * (np.asarray(block.max) - np.asarray(block.min))
+    x = np.asarray(origin) + (sites + 0.5) * l0
+    return (((x - centre) / radius) ** 2).sum(axis=1) <= 1.0 + 1e-9
+
+
 def _fluid_sites(block, origin, l0: float, dim: int) -> np.ndarray:
     """Lattice sites of a fluid block: its box, or the ball (ellipse) inscribed in the box."""
     ranges = [_site_range(block.min[a], block.max[a], origin[a], l0) for a in range(dim)]
     sites = _box_sites([r[0] for r in ranges], [r[1] for r in ranges], dim)
-    if block.shape == "ball":
-        centre = 0.5 * (np.asarray(block.min) + np.asarray(block.max))
-        radius = 0.5 * (np.asarray(block.max) - np.asarray(block.min))
-        x = np.asarray(origin) + (sites + 0.5) * l0
-        sites = sites[(((x - centre) / radius) ** 2).sum(axis=1) <= 1.0 + 1e-9]
-    return sites
+    return sites[_in_block(block, sites, origin, l0)]
+
+
+def _ball_site_count(block, origin, l0: float, dim: int) -> int:
+    """How many sites _fluid_sites gives a ball, without building them: per line of sites along
+    the last axis, the sites within the ellipse's chord (the same test, to its rounding). Past
+    1e7 lines (a ball far beyond any device's memory) the ellipse's volume in sites instead."""
+    ranges = [_site_range(block.min[a], block.max[a], origin[a], l0) for a in range(dim)]
+    if any(hi <= lo for lo, hi in ranges):
+        return 0
+    lines = math.prod(hi - lo for lo, hi in ranges[:-1])
+    centre = 0.5 * (np.asarray(block.min, dtype=np.float64) + np.asarray(block.max, dtype=np.float64))
+    radius = 0.5 * (np.asarray(block.max, dtype=np.float64) - np.asarray(block.min, dtype=np.float64))
+    if lines > 10**7:
+        return int(math.pi ** (dim / 2) / math.gamma(dim / 2 + 1) * math.prod(radius / l0))
+    heads = _box_sites([r[0] for r in ranges[:-1]], [r[1] for r in ranges[:-1]], dim - 1)
+    x = np.asarray(origin[:-1]) + (heads + 0.5) * l0
+    left = 1.0 + 1e-9 - (((x - centre[:-1]) / radius[:-1]) ** 2).sum(axis=1)
+    half = radius[-1] * np.sqrt(np.maximum(left, 0.0))  # the chord's half-length along the last axis
+    # sites k of the last axis with |origin + (k + 1/2) l0 - centre| <= half
+    u = (centre[-1] - origin[-1]) / l0 - 0.5
+    first = np.maximum(np.ceil(u - half / l0 - 1e-9), ranges[-1][0])
+    last = np.minimum(np.floor(u + half / l0 + 1e-9), ranges[-1][1] - 1)
+    return int(np.where(left >= 0.0, np.maximum(last - first + 1, 0), 0).sum())
+
+
+def shared_site(a, b, origin, l0: float, dim: int) -> list[float] | None:
+    """A lattice site that two blocks (fluid blocks, obstacles: anything with min, max and
+    optionally shape) would both fill, as a position [m]; None if they share none. Boxes whose
+    faces touch share the sites of the face where it lies on a site centre."""
+    ranges = []
+    for k in range(dim):
+        a0, a1 = _site_range(a.min[k], a.max[k], origin[k], l0)
+        b0, b1 = _site_range(b.min[k], b.max[k], origin[k], l0)
+        lo, hi = max(a0, b0), min(a1, b1)
+        if lo >= hi:
+            return None
+        ranges.append((lo, hi))
+    if math.prod(hi - lo for lo, hi in ranges) > 10**7:  # (only boxes that overlap by far)
+        common = np.asarray([[lo for lo, _ in ranges]])
+    else:
+        common = _box_sites([r[0] for r in ranges], [r[1] for r in ranges], dim)
+        common = common[_in_block(a, common, origin, l0) & _in_block(b, common, origin, l0)]
+    if len(common) == 0:
+        return None
+    return [float(v) for v in np.asarray(origin) + (common[0] + 0.5) * l0]
 
 
 def generate_particles(scene: Scene) -> Particles:

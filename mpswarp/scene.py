@@ -279,6 +279,8 @@ class Scene:
 
 _SECTIONS = {"physics": Physics, "numerics": Numerics, "tank": Tank}
 _LISTS = {"fluid": FluidBlock, "obstacle": Obstacle, "particle": FluidParticle}
+# Keys a scene file must give in each table of a list: their dataclass defaults are a 2D example.
+_REQUIRED = {"fluid": ("min", "max"), "obstacle": ("min", "max"), "particle": ("position",)}
 
 
 def _build(cls, data: Any, where: str):
@@ -302,14 +304,25 @@ def scene_from_dict(data: dict, source: str = "scene") -> Scene:
             if key == "physics" and "sound_speed" in value and "sound_speed_factor" not in value:
                 # TOML has no None: a file that gives c itself unsets the factor's default.
                 value = {**value, "sound_speed_factor": None}
+            if key == "physics" and "gravity" not in value and data.get("dimension") == 3:
+                value = {**value, "gravity": [0.0, -9.8, 0.0]}  # the default's 3D form
             kwargs[key] = _SECTIONS[key](**value)
         elif key in _LISTS:
             if not isinstance(value, list):
                 raise SceneError(key, f"expected an array of tables ([[{key}]]), got {type(value).__name__}")
             cls = _LISTS[key]
-            kwargs[key] = [cls(**_build(cls, item, f"{key}[{k}]")) for k, item in enumerate(value)]
+            items = []
+            for k, item in enumerate(value):
+                item = _build(cls, item, f"{key}[{k}]")
+                for name in _REQUIRED[key]:
+                    if name not in item:
+                        raise SceneError(f"{key}[{k}].{name}", "missing: a scene file must give it")
+                items.append(cls(**item))
+            kwargs[key] = items
         else:
             kwargs[key] = value
+    if "physics" not in kwargs and data.get("dimension") == 3:
+        kwargs["physics"] = Physics(gravity=[0.0, -9.8, 0.0])
     kwargs.setdefault("name", Path(source).stem)
     return Scene(**kwargs).validate()
 
@@ -397,6 +410,26 @@ def _box(lo, hi, where: str, dim: int):
     return lo, hi
 
 
+def count_sites(block, origin, l0: float, dim: int) -> int:
+    """Lattice sites a box (fluid block or obstacle) spans."""
+    from .particles import _site_range
+
+    return math.prod(max(0, hi - lo) for lo, hi in
+                     (_site_range(block.min[a], block.max[a], origin[a], l0) for a in range(dim)))
+
+
+def _refuse_shared_site(s: Scene, a, b, where: str, other: str) -> None:
+    """Blocks that touch where a face lies on a site centre would both fill those sites: two
+    particles on one spot (or fluid on a wall's), which nothing would part."""
+    from .particles import shared_site
+
+    x = shared_site(a, b, s.tank.min, s.particle_spacing, s.dimension)
+    if x is not None:
+        raise SceneError(where, f"shares lattice sites with {other}, e.g. ({', '.join(f'{v:.6g}' for v in x)}) m "
+                                f"(a face on a site centre): move the touching faces apart by half a spacing, "
+                                f"or onto a face of the lattice (tank.min + k l0)")
+
+
 def _overlap(a, b, dim: int, eps: float) -> bool:
     return all(a[0][k] < b[1][k] - eps and b[0][k] < a[1][k] - eps for k in range(dim))
 
@@ -404,8 +437,10 @@ def _overlap(a, b, dim: int, eps: float) -> bool:
 def _validate(s: Scene) -> None:
     if not isinstance(s.name, str) or not s.name:
         raise SceneError("name", "must be a non-empty string")
-    if s.dimension not in (2, 3) or isinstance(s.dimension, bool):
-        raise SceneError("dimension", f"must be 2 or 3, got {s.dimension!r}")
+    if not isinstance(s.description, str):
+        raise SceneError("description", f"must be a string, got {s.description!r}")
+    if type(s.dimension) is not int or s.dimension not in (2, 3):
+        raise SceneError("dimension", f"must be 2 or 3 (an integer), got {s.dimension!r}")
     d = s.dimension
     l0 = _number(s.particle_spacing, "particle_spacing", positive=True)
     p, n, t = s.physics, s.numerics, s.tank
@@ -462,6 +497,9 @@ def _validate(s: Scene) -> None:
     _number(t.headroom, "tank.headroom", nonnegative=True)
     for k in range(d):
         cells = (thi[k] - tlo[k]) / l0
+        if not cells < 1e9:  # (also inf: a spacing that underflows the division)
+            raise SceneError("particle_spacing", f"the tank is {cells:.3g} spacings along {'xyz'[k]}: "
+                                                 f"l0 = {l0:g} m is far too fine for a {thi[k] - tlo[k]:g} m tank")
         if abs(cells - round(cells)) > 1e-3 or round(cells) < 1:
             raise SceneError("tank.max", f"the tank is {thi[k] - tlo[k]:g} m along {'xyz'[k]}, "
                                          f"not a whole number of particle spacings (l0 = {l0:g} m)")
@@ -479,10 +517,11 @@ def _validate(s: Scene) -> None:
         for a in range(d):
             if lo[a] < tlo[a] - eps or hi[a] > thi[a] + eps:
                 raise SceneError(where, f"fluid outside the tank along {'xyz'[a]}: "
-                                        f"{lo[a]:g} .. {hi[a]:g} m, tank {tlo[a]:g} .. {thi[a]:g} m")
+                                        f"{lo[a]:.10g} .. {hi[a]:.10g} m, tank {tlo[a]:.10g} .. {thi[a]:.10g} m")
         for other, (olo, ohi) in enumerate(boxes):
             if _overlap((lo, hi), (olo, ohi), d, eps):
                 raise SceneError(where, f"overlaps fluid[{other}]")
+            _refuse_shared_site(s, b, s.fluid[other], where, f"fluid[{other}]")
         boxes.append((lo, hi))
     for k, o in enumerate(s.obstacle):
         where = f"obstacle[{k}]"
@@ -490,9 +529,19 @@ def _validate(s: Scene) -> None:
         for a in range(d):
             if lo[a] < tlo[a] - eps or hi[a] > thi[a] + eps:
                 raise SceneError(where, f"obstacle outside the tank along {'xyz'[a]}")
+        if count_sites(o, t.min, l0, d) == 0:
+            raise SceneError(where, f"holds no lattice site: an obstacle must span at least one spacing "
+                                    f"(l0 = {l0:g} m) along each axis")
         for f, fb in enumerate(boxes):
             if _overlap((lo, hi), fb, d, eps):
                 raise SceneError(f"fluid[{f}]", f"overlaps the walls of obstacle[{k}]")
+            _refuse_shared_site(s, s.fluid[f], o, f"fluid[{f}]", f"the walls of obstacle[{k}]")
+        for other in range(k):
+            ob = s.obstacle[other]
+            if _overlap((lo, hi), (ob.min, ob.max), d, eps):
+                raise SceneError(where, f"overlaps obstacle[{other}]: obstacles may touch but not overlap "
+                                        f"(build an L or a step from boxes side by side)")
+            _refuse_shared_site(s, o, ob, where, f"obstacle[{other}]")
     for k, q in enumerate(s.particle):
         where = f"particle[{k}]"
         x = _vector(q.position, f"{where}.position", d)
@@ -516,8 +565,11 @@ def _validate(s: Scene) -> None:
         if broken and n.on_courant_violation == "error":
             raise SceneError("numerics.time_step",
                              f"{broken}; lower it, or set numerics.on_courant_violation = 'adapt'")
+    if not math.isfinite(s.sound_speed) or not math.isfinite(s.expected_max_speed):
+        raise SceneError("physics.gravity", f"gives c = {s.sound_speed:g} m/s and a fall speed of "
+                                            f"{s.expected_max_speed:g} m/s: not finite")
     dt = s.time_step
-    steps = n.end_time / dt
+    steps = n.end_time / dt if dt > 0.0 else math.inf
     if steps > MAX_STEPS:
         raise SceneError("numerics.end_time",
                          f"needs {steps:.3g} steps of dt = {dt:.3g} s to reach {n.end_time:g} s, more than "
@@ -525,3 +577,16 @@ def _validate(s: Scene) -> None:
                          f"the sound speed and particle_spacing")
     if dt * n.output_fps > 1.0:
         raise SceneError("numerics.output_fps", f"a frame (1/{n.output_fps:g} s) is shorter than one step (dt = {dt:g} s)")
+    if n.end_time < dt:
+        raise SceneError("numerics.end_time", f"{n.end_time:g} s is shorter than one step (dt = {dt:g} s)")
+    # The viscosity pass is explicit: nu <lap u> dt must not overshoot (particles.viscosity_limit).
+    from .particles import viscosity_limit
+
+    nu = s.effective_viscosity
+    limit = viscosity_limit(d, float(n.re_over_l0))
+    if nu * dt / (l0 * l0) >= limit:
+        physical = p.kinematic_viscosity >= p.artificial_viscosity * s.sound_speed * l0
+        raise SceneError("physics.kinematic_viscosity" if physical else "physics.artificial_viscosity",
+                         f"nu = {nu:.3g} m^2/s (physical plus artificial) breaks the explicit viscosity's "
+                         f"stability limit: nu dt / l0^2 = {nu * dt / l0 ** 2:.3g} >= {limit:.3g} (dt = {dt:.3g} s, "
+                         f"l0 = {l0:g} m); lower the viscosity, or dt (numerics.time_step or courant_sound)")

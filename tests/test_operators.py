@@ -48,7 +48,9 @@ def make_solver(dim, grid, search, device, gradient="symmetric", seed=1):
         name="random", dimension=dim, particle_spacing=l0,
         physics=mpswarp.Physics(gravity=gravity, density=1.0, kinematic_viscosity=1.0, sound_speed=1.0,
                                 sound_speed_factor=None, pressure_gradient=gradient),
-        numerics=mpswarp.Numerics(grid=grid, search=search, time_step=1e-4, output_fps=1.0),
+        # (the scene's dt need only pass the scene's checks, nu dt / l0^2 = 0.1 inside the viscosity's
+        # stability limit: the passes below get dt = 1 themselves)
+        numerics=mpswarp.Numerics(grid=grid, search=search, time_step=1e-5, output_fps=1.0),
         tank=mpswarp.Tank(min=[0.0] * dim, max=size, headroom=0.0),
         fluid=[mpswarp.FluidBlock(min=[0.0] * dim, max=size)],
     )

@@ -3,6 +3,7 @@
 import tomllib
 from importlib import resources
 
+import numpy as np
 import pytest
 
 import mpswarp
@@ -133,6 +134,20 @@ def test_more_particles_than_device_holds(spacing, words):
     assert "particles" in str(e.value) and words in str(e.value), str(e.value)
 
 
+def test_ball_counted_without_its_sites():
+    """A ball's particle count, which the device checks read, is the count of the sites the model
+    generates (the reference), and a ball far too fine is refused from it without building them."""
+    import dataclasses
+
+    d = small()
+    d["fluid"] = [{"min": [0.05, 0.0], "max": [0.43, 0.31], "shape": "ball"}]
+    assert mpswarp.count_particles(scene_from_dict(d)).fluid == mpswarp.generate_particles(scene_from_dict(d)).fluid_count
+    s = dataclasses.replace(scene_from_dict(d), particle_spacing=2e-6)  # ~2e10 sites in the ball's box
+    with pytest.raises(SceneError) as e:
+        mpswarp.Simulation(s, device="cpu")
+    assert e.value.field == "particle_spacing" and "particles" in str(e.value), str(e.value)
+
+
 def test_malformed_toml(tmp_path):
     p = tmp_path / "bad.toml"
     p.write_text("dimension = = 2\n")
@@ -150,3 +165,143 @@ def test_scene_file_not_utf8(tmp_path):
 def test_unknown_scene_name():
     with pytest.raises(SceneError, match="built-in"):
         mpswarp.resolve_scene("no_such_scene")
+
+
+def small():
+    """A 2D scene on l0 = 0.02 m, whose lattice sites sit at (k + 1/2) 0.02 m: 0.01, 0.03, ..."""
+    return {"name": "small", "dimension": 2, "particle_spacing": 0.02,
+            "physics": {"gravity": [0.0, -9.8], "sound_speed_factor": 10.0},
+            "numerics": {"end_time": 0.01, "output_fps": 200.0},
+            "tank": {"min": [0.0, 0.0], "max": [1.0, 0.6]},
+            "fluid": [{"min": [0.0, 0.0], "max": [0.3, 0.4]}]}
+
+
+def unique_sites(data):
+    p = mpswarp.generate_particles(scene_from_dict(data))
+    return len(p.positions), len(np.unique(np.round(p.positions / 1e-4).astype(np.int64), axis=0))
+
+
+def test_blocks_touching_on_site_centres():
+    # faces at x = 0.11 m, a site centre: both blocks would fill the sites x = 0.11
+    d = small()
+    d["fluid"] = [{"min": [0.0, 0.0], "max": [0.11, 0.4]}, {"min": [0.11, 0.0], "max": [0.3, 0.4]}]
+    refuse(d, "fluid[1]", ["shares lattice sites with fluid[0]", "(0.11, 0.01)"])
+    # touching on a lattice face (0.1 m) is fine: every particle on a site of its own
+    d["fluid"] = [{"min": [0.0, 0.0], "max": [0.1, 0.4]}, {"min": [0.1, 0.0], "max": [0.3, 0.4]}]
+    total, unique = unique_sites(d)
+    assert total == unique and total > 300
+    # a ball touches its box's faces at its poles only: a site there (y = 0.19) is shared ...
+    d["fluid"] = [{"min": [0.0, 0.0], "max": [0.11, 0.4]},
+                  {"min": [0.11, 0.0], "max": [0.51, 0.38], "shape": "ball"}]
+    refuse(d, "fluid[1]", ["shares lattice sites with fluid[0]", "(0.11, 0.19)"])
+    # ... and a pole between sites (y = 0.2) shares none, though the boxes share the face's sites
+    d["fluid"][1] = {"min": [0.11, 0.0], "max": [0.51, 0.4], "shape": "ball"}
+    total, unique = unique_sites(d)
+    assert total == unique
+
+
+def test_fluid_touching_obstacle_on_site_centres():
+    d = small()
+    d["fluid"] = [{"min": [0.0, 0.0], "max": [0.25, 0.4]}]
+    d["obstacle"] = [{"min": [0.25, 0.0], "max": [0.35, 0.1]}]
+    refuse(d, "fluid[0]", ["shares lattice sites with the walls of obstacle[0]"])
+    d["obstacle"] = [{"min": [0.26, 0.0], "max": [0.36, 0.1]}]
+    total, unique = unique_sites(d)
+    assert total == unique
+
+
+def test_obstacles_overlapping_or_sharing_sites():
+    d = small()
+    d["obstacle"] = [{"min": [0.5, 0.0], "max": [0.7, 0.1]}, {"min": [0.6, 0.0], "max": [0.8, 0.2]}]
+    refuse(d, "obstacle[1]", ["overlaps obstacle[0]"])
+    d["obstacle"] = [{"min": [0.5, 0.0], "max": [0.71, 0.1]}, {"min": [0.71, 0.0], "max": [0.8, 0.2]}]
+    refuse(d, "obstacle[1]", ["shares lattice sites with obstacle[0]"])
+    d["obstacle"] = [{"min": [0.5, 0.0], "max": [0.7, 0.1]}, {"min": [0.7, 0.0], "max": [0.8, 0.2]}]
+    total, unique = unique_sites(d)
+    assert total == unique
+
+
+def test_obstacle_without_a_site():
+    d = small()
+    d["obstacle"] = [{"min": [0.5, 0.0], "max": [0.505, 0.005]}]
+    refuse(d, "obstacle[0]", ["no lattice site"])
+
+
+def test_list_tables_must_give_their_corners():
+    d = small()
+    d["fluid"].append({})
+    refuse(d, "fluid[1].min", ["missing"])
+    d = small()
+    d["particle"] = [{"velocity": [1.0, 0.0]}]
+    refuse(d, "particle[0].position", ["missing"])
+
+
+def test_dimension_and_description_types():
+    d = small()
+    d["dimension"] = 2.0
+    refuse(d, "dimension", ["2 or 3"])
+    d = small()
+    d["description"] = 5
+    refuse(d, "description", ["string"])
+
+
+def test_3d_scene_without_gravity_falls_in_y():
+    text = resources.files("mpswarp.scenes").joinpath("dam_break_3d.toml").read_text()
+    d = tomllib.loads(text)
+    del d["physics"]["gravity"]
+    assert scene_from_dict(d).physics.gravity == [0.0, -9.8, 0.0]
+    del d["physics"]
+    assert scene_from_dict(d).physics.gravity == [0.0, -9.8, 0.0]
+
+
+@pytest.mark.parametrize("section,key,value,field", [
+    ("physics", "gravity", [0.0, -1e308], "physics.gravity"),          # c overflows to inf
+    ("physics", "sound_speed_factor", 1e308, "physics.gravity"),
+    ("numerics", "courant_sound", 5e-324, "numerics.end_time"),       # dt underflows to 0
+    (None, "particle_spacing", 5e-324, "particle_spacing"),
+])
+def test_float_overflow_and_underflow(section, key, value, field):
+    d = small()
+    (d[section] if section else d)[key] = value
+    refuse(d, field, [])
+
+
+def test_end_time_shorter_than_a_step():
+    d = small()
+    d["numerics"]["end_time"] = 1e-5
+    refuse(d, "numerics.end_time", ["shorter than one step"])
+
+
+def test_viscosity_limit_lattice_values():
+    """Below re = sqrt(2) l0 only the 2d nearest neighbours count, each w = re/l0 - 1: n0 = 2d w,
+    lambda0 = l0^2, and the wave k = (pi, pi, ...) / l0 decays by nu dt 2d / n0 * 2 * 2d w = 4d
+    nu dt / l0^2: stable below 1 / (2d)."""
+    from mpswarp.particles import viscosity_limit
+
+    assert viscosity_limit(2, 1.2) == pytest.approx(0.25, rel=1e-12)
+    assert viscosity_limit(3, 1.3) == pytest.approx(1.0 / 6.0, rel=1e-12)
+    # wider stencils allow more, in the order of their n0
+    assert 0.25 < viscosity_limit(2, 2.1) < viscosity_limit(2, 3.1)
+
+
+def test_viscosity_beyond_its_stability_limit():
+    d = small()
+    s = scene_from_dict(d)
+    dt, l0 = s.time_step, s.l0
+    from mpswarp.particles import viscosity_limit
+
+    limit = viscosity_limit(2, 2.1)  # 0.51: (runs at 0.50 stay calm, at 0.53 they blow up)
+    d["physics"]["kinematic_viscosity"] = 0.97 * limit * l0 * l0 / dt
+    scene_from_dict(d)
+    d["physics"]["kinematic_viscosity"] = 1.03 * limit * l0 * l0 / dt
+    refuse(d, "physics.kinematic_viscosity", ["stability limit", "nu dt / l0^2"])
+    d = small()
+    d["physics"]["artificial_viscosity"] = 0.5
+    d["numerics"]["courant_sound"] = 1.0  # alpha c l0 dt / l0^2 = 0.5 x 1.0 < 0.51: inside
+    scene_from_dict(d)
+    d["dimension"] = 3  # 3D's limit is 0.49
+    for box in (d["tank"], d["fluid"][0]):
+        box["min"].append(0.0)
+        box["max"].append(0.1)
+    d["physics"]["gravity"] = [0.0, -9.8, 0.0]
+    refuse(d, "physics.artificial_viscosity", ["stability limit"])
