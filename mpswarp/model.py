@@ -10,12 +10,13 @@ import numpy as np
 import warp as wp
 
 from .errors import SceneError
+from .checks import check_choice, check_integer
 from .kernels import grid as grid_kernels
 from .kernels.common import COINCIDENT_FRACTION, GRADIENT_PMIN, GRADIENT_SYMMETRIC, LIST_SKIN, STATUS_SIZE, Constants
 from .kernels.neighbors import NeighborGrid
 from .kernels.team import solo_team
-from .particles import FLUID, Particles, count_particles, generate_particles, lattice_constants
-from .scene import VELOCITY_COURANT_LIMIT, Scene
+from .particles import DUMMY, FLUID, WALL, Particles, count_particles, generate_particles, lattice_constants
+from .scene import SEARCHES, VELOCITY_COURANT_LIMIT, Scene
 
 # Device bytes per particle: two states (x, u, n, p, kind, id), the step's scratch (x*, u*,
 # corrected x, u, the prediction's x, u in the last step's slots; P_min, neighbour count, the
@@ -36,6 +37,63 @@ def lattice_sites_within(dimension: int, radius: float) -> int:
     grid = np.stack(np.meshgrid(*[axis] * dimension), axis=-1).reshape(-1, dimension)
     r2 = (grid * grid).sum(axis=1)
     return int(np.count_nonzero((r2 > 0) & (r2 < radius * radius)))
+
+
+def check_particles(particles: Particles, dimension: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Given initial particles as (positions, velocities, kinds) arrays (float32, float32, int32),
+    checked on the host before anything is built from them.
+
+    Positions and velocities are (N, 3) and finite (z = 0 in 2D, the fluid's velocities too);
+    kinds are N integers, each fluid, wall or dummy, the fluid first. Converted as the
+    lattice's particles are, so that the checks change no value the model builds from.
+    """
+    if not isinstance(particles, Particles):
+        raise TypeError(f"particles must be a Particles (positions, velocities, kinds), "
+                        f"got {type(particles).__name__}")
+    arrays = []
+    for name in ("positions", "velocities"):
+        where = f"particles.{name}"
+        try:
+            with np.errstate(over="ignore", invalid="ignore"):
+                a = np.array(getattr(particles, name), dtype=np.float32)
+        except (TypeError, ValueError) as e:
+            raise TypeError(f"{where} must be an (N, 3) array of numbers: {e}") from None
+        if a.ndim != 2 or a.shape[1] != 3:
+            raise ValueError(f"{where} must be an (N, 3) array (z = 0 in 2D), got shape {a.shape}")
+        bad = np.flatnonzero(~np.isfinite(a).all(axis=1))
+        if len(bad):
+            raise ValueError(f"{where}: {len(bad)} row(s) not finite in float32 (first: particle {bad[0]}, "
+                             f"{a[bad[0]].tolist()})")
+        arrays.append(a)
+    x, u = arrays
+    if u.shape != x.shape:
+        raise ValueError(f"particles.velocities must have the positions' shape {x.shape}, got {u.shape}")
+    kinds = np.asarray(particles.kinds)
+    if kinds.dtype == np.bool_ or not np.issubdtype(kinds.dtype, np.integer):
+        raise TypeError(f"particles.kinds must be integers (0 fluid, 1 wall, 2 dummy), got dtype {kinds.dtype}")
+    if kinds.shape != (len(x),):
+        raise ValueError(f"particles.kinds must have shape ({len(x)},), one per position, got {kinds.shape}")
+    bad = np.flatnonzero(~np.isin(kinds, (FLUID, WALL, DUMMY)))
+    if len(bad):
+        raise ValueError(f"particles.kinds must be 0 (fluid), 1 (wall) or 2 (dummy): particle {bad[0]} "
+                         f"is {kinds[bad[0]]} ({len(bad)} such)")
+    kinds = kinds.astype(np.int32)
+    fluid = kinds == FLUID
+    nf = int(np.count_nonzero(fluid))
+    if nf == 0:
+        raise ValueError("particles.kinds holds no fluid particle (kind 0)")
+    if not fluid[:nf].all():
+        static = int(np.argmin(fluid))
+        later = static + int(np.argmax(fluid[static:]))
+        raise ValueError(f"particles.kinds: the fluid must come first, but particle {later} is fluid and "
+                         f"particle {static} before it a {'wall' if kinds[static] == WALL else 'dummy'}")
+    if dimension == 2:
+        for where, a in (("particles.positions", x), ("particles.velocities", u[:nf])):
+            off = np.flatnonzero(a[:, 2] != 0.0)
+            if len(off):
+                raise ValueError(f"{where}: a 2D scene needs z = 0 (column 2), but particle {off[0]} has "
+                                 f"z = {a[off[0], 2]:g} ({len(off)} such)")
+    return x, u, kinds
 
 
 def _free_memory(device: wp.context.Device) -> int:
@@ -112,12 +170,34 @@ class Model:
         row_count: Rows of the sort in all.
         bin_count: Bins of the sort: rows x cells along x x slabs.
         constants: The :class:`Constants` struct the kernels receive.
+
+    Args:
+        scene: The scene (validated here).
+        device: Warp device; None is Warp's default.
+        particles: Initial particles instead of the scene's lattice: positions and velocities
+            (N, 3) (z = 0 in 2D), kinds 0 fluid, 1 wall, 2 dummy, the fluid first; checked here.
+        x_bins: Slabs per cell along x, an integer >= 1 (default ``X_BINS``).
+        row_split: Rows per cell across y (and z), an integer >= 1 (default ``ROW_SPLIT`` on CUDA
+            with slabs, else 1).
+        search: The neighbour loop the solver will run (one of ``SEARCHES``; default the scene's).
+
+    Raises:
+        TypeError, ValueError: An argument of the wrong type or value, named in the message.
+        SceneError: A scene that cannot be built (no fluid, too large for the device).
     """
 
     def __init__(self, scene: Scene, device: str | wp.context.Device | None = None,
                  particles: Particles | None = None, x_bins: int | None = None, row_split: int | None = None,
                  search: str | None = None):
         scene.validate()
+        # The arguments first, before anything is built from them.
+        if x_bins is not None:
+            x_bins = check_integer(x_bins, "x_bins", 1, default=f"{X_BINS}")
+        if row_split is not None:
+            row_split = check_integer(row_split, "row_split", 1, default="1 on the CPU, 2 on CUDA")
+        if search is not None:
+            check_choice(search, "search", SEARCHES)
+        given = None if particles is None else check_particles(particles, scene.dimension)
         if scene.time_step_adaptation:
             # Here, not in validate(): listing or loading a scene is not running it.
             warnings.warn(scene.time_step_adaptation, stacklevel=2)
@@ -151,9 +231,7 @@ class Model:
         self.cell_count = math.prod(dims)
         # Slabs per cell along x in the sort key: the passes then read, of each row of cells,
         # only the slabs within reach (kernels/neighbors.py). 1 keeps whole cells (the seed's).
-        self.x_bins = X_BINS if x_bins is None else int(x_bins)
-        if self.x_bins < 1:
-            raise ValueError(f"x_bins must be >= 1, got {self.x_bins}")
+        self.x_bins = X_BINS if x_bins is None else x_bins
         # Rows per cell across y (and z) in the sort key: with 2 a pass reads the stencil as rows of
         # half cells, each clipped to reach, which leaves out more of the cells' far corners (175 ->
         # 113 candidates on the 3D lattice, 31 -> 25 in 2D) for 2.6x the rows: CUDA's default (on
@@ -162,9 +240,7 @@ class Model:
         if row_split is None:
             whole = self.x_bins == 1 or (search or scene.numerics.search) == "cell-loop" or not self.device.is_cuda
             row_split = 1 if whole else ROW_SPLIT
-        self.row_split = int(row_split)
-        if self.row_split < 1:
-            raise ValueError(f"row_split must be >= 1, got {self.row_split}")
+        self.row_split = row_split
         self.row_split_yz = (self.row_split, self.row_split if d == 3 else 1)
         self.row_dims = [dims[1] * self.row_split_yz[0], dims[2] * self.row_split_yz[1]]
         self.row_count = self.row_dims[0] * self.row_dims[1]
@@ -175,21 +251,23 @@ class Model:
         # in whole 8s.
         self.list_capacity = 8 * math.ceil(1.6 * lattice_sites_within(d, self.re / l0 + LIST_SKIN) / 8)
 
-        if particles is None:
+        if given is None:
             counts = count_particles(scene)
             self._check_capacity(counts.total, counts.fluid)
             particles = generate_particles(scene)
+            kinds = np.asarray(particles.kinds, dtype=np.int32)
+            x = np.asarray(particles.positions, dtype=np.float32)
+            u = np.array(particles.velocities, dtype=np.float32)
         else:
-            self._check_capacity(len(particles.positions), particles.fluid_count)
-        kinds = np.asarray(particles.kinds, dtype=np.int32)
+            x, u, kinds = given
         nf = int(np.count_nonzero(kinds == FLUID))
+        if given is not None:
+            self._check_capacity(len(kinds), nf)
         if not np.all(kinds[:nf] == FLUID):
             raise ValueError("fluid particles must come first")
         self.particle_count = len(kinds)
         self.fluid_count = nf
         self.constants = self._constants()
-        x = np.asarray(particles.positions, dtype=np.float32)
-        u = np.array(particles.velocities, dtype=np.float32)
         u[nf:] = 0.0
         order, self.static_keys = self._static_order(x, kinds)
         self.initial_id = order

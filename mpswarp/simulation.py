@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
@@ -23,9 +24,10 @@ from .kernels.common import (
     STATUS_NAN_STEP,
 )
 from .kernels.grid import scatter_by_id
+from .checks import check_integer, check_number, check_time
 from .model import Model
 from .particles import DUMMY, FLUID, KIND_NAMES, RETIRED, WALL, Particles
-from .scene import Scene, resolve_scene
+from .scene import MAX_STEPS, Scene, resolve_scene
 from .solver import Solver
 
 
@@ -61,20 +63,28 @@ class Simulation:
         scene: A :class:`Scene`, a scene file path, a built-in scene name, or None (the default scene).
         device: Warp device (``"cpu"``, ``"cuda:0"``); None is Warp's default device.
         grid: Override the scene's neighbour grid (``"dense"`` or ``"hash"``).
-        search: Override the scene's neighbour loop.
+        search: Override the scene's neighbour loop (``"particle-loop"``, ``"cell-loop"`` or
+            ``"all-pairs"``).
         use_graph: Replay the step as a CUDA graph (CUDA only); default True on CUDA.
-        particles: Initial particles to use instead of the scene's lattice (fluid first).
-        x_bins: Slabs per cell along x in the dense grid (default 4; 1 reads every particle of the
-            3^d cubes, the seed's stencil, as the search benchmark compares).
-        row_split: Rows per cell across y (and z) in the dense grid (default 2 on CUDA with slabs;
-            1 on the CPU, with ``x_bins = 1`` and for the cell loop, which walk whole cells).
-        workers: CPU device only: threads that share each neighbour pass (default: the cores
-            this process may use; results do not depend on it).
+        particles: Initial particles to use instead of the scene's lattice: positions and
+            velocities (N, 3), z = 0 in 2D, kinds 0 fluid, 1 wall or 2 dummy, fluid first
+            (checked up front; walls and dummies start at rest).
+        x_bins: Slabs per cell along x in the dense grid, an integer >= 1 (default 4; 1 reads
+            every particle of the 3^d cubes, the seed's stencil, as the search benchmark compares).
+        row_split: Rows per cell across y (and z) in the dense grid, an integer >= 1 (default 2
+            on CUDA with slabs; 1 on the CPU, with ``x_bins = 1`` and for the cell loop, which
+            walk whole cells).
+        workers: CPU device only: threads that share each neighbour pass, an integer >= 1
+            (default: the cores this process may use; results do not depend on it).
         neighbor_list: Record neighbour lists in the density pass for the passes after it, in the
             dense particle loop (default True; results do not depend on it: see
             :meth:`Solver.set_neighbor_list`).
         split_layout: Sort only the fluid each step, walls and dummies in fixed slots (default:
             on the CPU device, on CUDA from a million particles on; see :class:`Solver`).
+
+    Raises:
+        TypeError, ValueError: An argument of the wrong type or value, named in the message.
+        SceneError: A scene that cannot be simulated (or no scene of that name or path).
 
     Example:
         >>> sim = Simulation("dam_break_2d", device="cpu")
@@ -87,6 +97,9 @@ class Simulation:
                  particles: Particles | None = None, x_bins: int | None = None,
                  workers: int | None = None, neighbor_list: bool | None = None, row_split: int | None = None,
                  split_layout: bool | None = None):
+        if not (scene is None or isinstance(scene, (Scene, str, os.PathLike))):
+            raise TypeError(f"scene must be a Scene, a scene file path, a built-in scene name or None "
+                            f"(the default scene), got {type(scene).__name__} {scene!r:.60}")
         self.scene = resolve_scene(scene)
         self.model = Model(self.scene, device, particles=particles, x_bins=x_bins, row_split=row_split,
                            search=search)
@@ -162,30 +175,83 @@ class Simulation:
     def step(self, count: int = 1, check: bool = True) -> None:
         """Take ``count`` steps of dt, then run the device checks once.
 
-        ``check=False`` leaves the flags on the device (no host synchronisation) for timing loops;
-        the next :meth:`check` still reports whatever they recorded.
+        ``count`` is an integer >= 0 (0 takes no step and only checks). ``check=False`` leaves
+        the flags on the device (no host synchronisation) for timing loops; the next
+        :meth:`check` still reports whatever they recorded.
         """
+        count = check_integer(count, "count", 0)
         for _ in range(count):
             self._step_once()
         if check:
             self.check()
 
     def advance_to(self, t: float) -> None:
-        """Step until the simulated time reaches t (to within one step)."""
-        target = math.ceil(t / self.dt - 1e-6)
+        """Step until the simulated time reaches t [s] (to within one step); a time already
+        reached takes no step. ``t``: a finite number >= 0."""
+        target = self._step_at(check_time(t, "t"), "t")
         if target > self.step_count:
             self.step(target - self.step_count)
 
+    def _step_at(self, t: float, name: str) -> int:
+        """The first step at or after time ``t`` (to rounding), the step that advance_to(t) ends
+        at; a time beyond ``MAX_STEPS`` steps (one that would run without end) is refused."""
+        steps = t / self.dt - 1e-6
+        if steps > MAX_STEPS:
+            raise ValueError(f"{name} = {t:g} s needs {steps:.3g} steps of dt = {self.dt:.3g} s, more than "
+                             f"{MAX_STEPS:.0e}")
+        return math.ceil(steps)
+
     def frames(self, end_time: float | None = None, fps: float | None = None) -> Iterator[Frame]:
-        """Advance frame by frame and yield a snapshot at each output frame, t = 0 included."""
-        end_time = self.scene.numerics.end_time if end_time is None else end_time
-        fps = self.scene.numerics.output_fps if fps is None else fps
+        """Advance frame by frame from the current time and yield a snapshot at each output frame.
+
+        The first frame is the current state (t = 0 on a fresh simulation). The others lie on
+        the output rate's whole frames k / fps of simulated time after it, each at the first step
+        at or after k / fps, and a last, shorter frame ends the run at ``end_time`` where that is
+        not a whole frame. A simulation that has already stepped thus goes on from where it is,
+        on the same frame times as a run from t = 0 (USD time code k is t = k / fps), and each
+        frame is at least one step after the one before it.
+
+        Args:
+            end_time: Simulated time to stop at [s], not before the current time (to within one
+                step); default the scene's ``numerics.end_time``.
+            fps: Output frames per simulated second [1/s], at most one frame a step (fps dt <= 1);
+                default the scene's ``numerics.output_fps``.
+
+        Raises:
+            TypeError, ValueError: A bad ``end_time`` or ``fps``, at the call (not at the first
+                frame).
+        """
+        default_end = end_time is None
+        end_time = self.scene.numerics.end_time if default_end else check_time(end_time, "end_time")
+        if fps is None:
+            fps = self.scene.numerics.output_fps
+        else:
+            rate = check_number(fps, "fps")
+            if not (math.isfinite(rate) and rate > 0.0):
+                raise ValueError(f"fps must be a positive, finite rate [1/s], got {fps!r}")
+            fps = rate
+            if fps * self.dt > 1.0:
+                raise ValueError(f"fps: a frame (1/{fps:g} s) is shorter than one step (dt = {self.dt:g} s)")
+        if self._step_at(end_time, "end_time") < self.step_count:
+            whose = " (the scene's numerics.end_time)" if default_end else ""
+            raise ValueError(f"end_time = {end_time:g} s{whose} is before the current time t = {self.time:g} s "
+                             f"(step {self.step_count})")
+        return self._frames(end_time, fps)
+
+    def _frames(self, end_time: float, fps: float) -> Iterator[Frame]:
+        yield self.snapshot()
         count = int(math.floor(end_time * fps + 1e-6))
-        times = [f / fps for f in range(count + 1)]
-        if end_time - times[-1] > 0.5 * self.dt:
-            times.append(end_time)  # a last, shorter frame ends the run at end_time
-        for t in times:
-            self.advance_to(t)
+        # The whole frames whose step comes after the last frame's: on a fresh run 1 / fps,
+        # 2 / fps, ... (the frames it always had), after a few steps those still ahead.
+        last = self.step_count
+        for f in range(max(1, math.floor(self.time * fps) - 1), count + 1):
+            t = f / fps
+            if self._step_at(t, "t") > last:
+                self.advance_to(t)
+                last = self.step_count
+                yield self.snapshot()
+        if end_time - count / fps > 0.5 * self.dt and self._step_at(end_time, "end_time") > last:
+            self.advance_to(end_time)  # a last, shorter frame ends the run at end_time
             yield self.snapshot()
 
     # -- checks --------------------------------------------------------------------------

@@ -32,8 +32,9 @@ from .kernels.passes import (
     PminData,
     PredictData,
 )
+from .checks import check_choice, check_integer
 from .model import Model, State
-from .scene import VELOCITY_COURANT_LIMIT
+from .scene import GRIDS, SEARCHES, VELOCITY_COURANT_LIMIT
 
 _INT_MAX = np.iinfo(np.int32).max
 # Slots that record the first offending particle and step start at INT_MAX (atomic_min).
@@ -302,8 +303,8 @@ class Solver:
         model: The scene's model.
         grid: ``"dense"`` or ``"hash"``; defaults to the scene's.
         search: ``"particle-loop"``, ``"cell-loop"`` or ``"all-pairs"``; defaults to the scene's.
-        workers: CPU device only: threads that share each pass (default: the cores this process
-            may use; more than the cores would spin against each other). Warp runs a CPU launch
+        workers: CPU device only: threads that share each pass, an integer >= 1 (default: the
+            cores this process may use; more than the cores would spin against each other). Warp runs a CPU launch
             on one thread and releases Python's lock while it runs, so each pass is launched on
             every thread at once, and the threads claim its particles in chunks; results do not
             depend on the number (every particle's sums run in the same order).
@@ -324,10 +325,10 @@ class Solver:
                  split_layout: bool | None = None):
         self.model = model
         num = model.scene.numerics
-        self.grid = grid or num.grid
-        self.search = search or num.search
-        if self.grid not in ("dense", "hash"):
-            raise ValueError(f"grid must be 'dense' or 'hash', got {self.grid!r}")
+        self.grid = check_choice(num.grid if grid is None else grid, "grid", GRIDS)
+        self.search = check_choice(num.search if search is None else search, "search", SEARCHES)
+        if workers is not None:
+            workers = check_integer(workers, "workers", 1, default="the cores this process may use")
         if self.search == "cell-loop" and self.grid != "dense":
             raise ValueError("the cell loop walks the cells of the dense grid: use grid='dense'")
         source = "all-pairs" if self.search == "all-pairs" else self.grid
@@ -369,7 +370,7 @@ class Solver:
         self.sort_count = model.fluid_count if self.split else n  # the slots the step sorts
         self._programs = {}  # CPU: recorded steps by (state_in, state_out, dt)
         self._recording = None
-        self.workers = 1 if dev.is_cuda else max(1, int(workers or cpu_workers()))
+        self.workers = 1 if dev.is_cuda else (cpu_workers() if workers is None else workers)
         # slots per thread of the chunked grid kernels (binning, the gather into cell order)
         self.slots_per_thread = 1 if dev.is_cuda else CPU_SLOTS_PER_THREAD
         self._pool = _HandOff(self.workers - 1) if self.workers > 1 else None
@@ -504,6 +505,8 @@ class Solver:
         On the CPU device a block is one thread and Warp's tiles share one buffer per process,
         so the staged form needs ``workers=1`` there (the tests run it so)."""
         on = bool(on)
+        if capacity is not None:
+            capacity = check_integer(capacity, "capacity", 1, default=f"{STAGE_CAPACITY}")
         if on and self.search != "cell-loop":
             raise ValueError("the staged form is the cell loop's: search = 'cell-loop'")
         if on and not self.model.device.is_cuda and self.workers != 1:
@@ -592,9 +595,7 @@ class Solver:
         particles (0.687 against 0.356 ms, 3.55 against 0.831 ms per step): one stays the default.
         Needs the neighbour lists off.
         """
-        lanes = int(lanes)
-        if lanes < 1:
-            raise ValueError(f"particle lanes must be >= 1, got {lanes}")
+        lanes = check_integer(lanes, "lanes", 1)
         if lanes > 1 and (self.grid != "dense" or self.search != "particle-loop"):
             raise ValueError("several lanes per particle need the dense grid's particle loop")
         if lanes > 1 and self.neighbor_list:

@@ -30,15 +30,22 @@ finalised (``endTimeCode`` set to the last one) and the file is moved to the *pa
 ``NAME.partial.usdc`` instead, so a complete earlier export at the destination is never replaced
 by a truncated one; the exception then propagates. Every periodic save also leaves a consistent
 file on disk, so even a killed process leaves the last saved frames readable in the
-temporary file.
+temporary file. No other failure leaves the temporary behind: if the frames cannot be kept
+(the partial name is taken by a directory, the disk is full), the temporary is removed and the
+reason is added as a note to the exception that stopped the export (or, from :meth:`UsdWriter.abort`,
+given as a warning), which still propagates unchanged.
+
+Refused input: the writer checks its arguments and the destination (a directory there is refused
+before the first frame), and each frame's arrays (shapes, one entry per particle, finite values),
+with an error naming the argument or the frame's time, before anything of it is written.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
 import os
 import secrets
+import warnings
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -47,6 +54,7 @@ import numpy as np
 from pxr import Gf, Sdf, Tf, Usd, UsdGeom, Vt
 
 from . import __version__
+from .checks import check_finite, check_integer, check_positive
 
 PRIM_KINDS = ("instancer", "points")
 ROOT_PATH = "/Simulation"
@@ -101,6 +109,7 @@ class UsdExportResult:
         start_time_code: First time code (t = start / fps).
         end_time_code: Last time code.
         fps: Time codes (and frames) per second [1/s].
+        problem: Why the frames written were not kept, when an aborted export had some; else None.
     """
 
     path: Path | None
@@ -109,6 +118,7 @@ class UsdExportResult:
     start_time_code: float
     end_time_code: float
     fps: float
+    problem: str | None = None
 
     @property
     def time_span(self) -> str:
@@ -118,7 +128,7 @@ class UsdExportResult:
     def describe(self) -> str:
         """One line for a log: file, frames and the time span they cover."""
         if self.path is None:
-            return "no USD file written (no frame was complete)"
+            return f"no USD file written ({self.problem or 'no frame was complete'})"
         state = "" if self.complete else ", partial: the run stopped early"
         return f"{self.path}: {self.frames} frame(s), {self.time_span}{state}"
 
@@ -150,37 +160,44 @@ class UsdWriter:
         save_bytes: Save sooner when the unsaved samples reach this many bytes.
 
     Raises:
-        ValueError: Bad ``prim``, ``fps``, extension or missing wall positions.
-        OSError: The temporary file cannot be created.
+        TypeError: An argument of the wrong type (``path`` not a str or os.PathLike, ``fps`` or
+            ``save_every`` not a number...), or a ``source`` that is neither of the above.
+        ValueError: Bad ``prim``, ``fps``, ``save_every``, ``save_bytes``, extension, or stage
+            info (spacing, dimension, missing or misshapen wall positions).
+        OSError: The destination is a directory (IsADirectoryError), its directory is missing, or
+            the temporary file cannot be created.
     """
 
     def __init__(self, path: str | os.PathLike, source, fps: float | None = None, prim: str = "instancer",
                  walls: bool = False, save_every: int = DEFAULT_SAVE_EVERY, save_bytes: int = DEFAULT_SAVE_BYTES):
-        if isinstance(source, StageInfo):
-            info = source if fps is None else dataclasses.replace(source, fps=float(fps))
-        else:
-            info = StageInfo.from_simulation(source, fps=fps, walls=walls)
-        if prim not in PRIM_KINDS:
+        path = _file_name("path", path)
+        if fps is not None:
+            fps = check_positive(fps, "fps")
+        if not isinstance(prim, str) or prim not in PRIM_KINDS:
             raise ValueError(f"prim must be one of {', '.join(PRIM_KINDS)}; got {prim!r}")
-        if not (info.fps > 0 and math.isfinite(info.fps)):
-            raise ValueError(f"fps must be positive, got {info.fps!r}")
-        if info.dimension not in (2, 3):
-            raise ValueError(f"dimension must be 2 or 3, got {info.dimension!r}")
-        if walls and info.wall_positions is None:
-            raise ValueError("walls=True needs StageInfo.wall_positions")
-        if save_every < 1:
-            raise ValueError(f"save_every must be at least 1, got {save_every}")
+        if not isinstance(walls, (bool, np.bool_)):
+            raise TypeError(f"walls must be True or False, got {walls!r}")
+        save_every = check_integer(save_every, "save_every", 1)
+        save_bytes = check_integer(save_bytes, "save_bytes", 0)
+        if isinstance(source, StageInfo):
+            info = source if fps is None else dataclasses.replace(source, fps=fps)
+        elif hasattr(source, "scene") and hasattr(source, "model"):
+            info = StageInfo.from_simulation(source, fps=fps, walls=walls)
+        else:
+            raise TypeError(f"source must be a mpswarp.Simulation or a StageInfo, got {type(source).__name__}")
+        _check_info(info, walls=bool(walls))
         self.path = Path(path)
         if self.path.suffix.lower() not in _EXTENSIONS:
             raise ValueError(f"{self.path.name}: USD export streams the binary crate format; name the file "
                              f".usdc or .usd (usdcat converts it to .usda text afterwards)")
         if not self.path.parent.is_dir():
             raise FileNotFoundError(f"cannot write {self.path}: no directory {self.path.parent}")
+        _refuse_directory(self.path)
         self.info = info
         self.prim = prim
-        self.walls = walls
-        self.save_every = int(save_every)
-        self.save_bytes = int(save_bytes)
+        self.walls = bool(walls)
+        self.save_every = save_every
+        self.save_bytes = save_bytes
         self.fps = info.fps
         self.radius = 0.5 * info.particle_spacing
         self.frames_written = 0
@@ -272,8 +289,11 @@ class UsdWriter:
         ``Simulation.frames`` lands on the first step at or after k / fps, so a frame time
         within one step of a whole frame is that frame; other times (the shorter last
         frame of a run) keep their fractional code.
+
+        Raises:
+            TypeError, ValueError: ``time`` is not a finite number.
         """
-        code = time * self.fps
+        code = check_finite(time, "frame time") * self.fps
         nearest = round(code)
         tolerance = min(0.49, max((self.info.time_step or 0.0) * self.fps, 1e-6))
         return float(nearest) if abs(code - nearest) <= tolerance else code
@@ -290,26 +310,25 @@ class UsdWriter:
             time_code: Override the time code computed from ``frame.time``.
 
         Raises:
-            ValueError: A time code not after the previous frame's, or arrays of wrong shape.
+            TypeError: A frame without one of those fields.
+            ValueError: A time that is not finite or not after the previous frame's, arrays of the
+                wrong shape or type, or NaN or inf among the values of the particles written.
+                Nothing of a refused frame is written, and the writer takes the next one.
             OSError: A periodic save failed.
         """
         if self._stage is None:
             raise RuntimeError("write_frame on a closed UsdWriter")
-        code = self.time_code(frame.time) if time_code is None else float(time_code)
+        if time_code is None:
+            time = _field(frame, "time")
+            code = self.time_code(time)
+            where = f"frame at t = {float(time):.6g} s"
+        else:
+            code = check_finite(time_code, "time_code")
+            where = f"frame at time code {code:g}"
         if self._time_codes and code <= self._time_codes[-1]:
             raise ValueError(f"frame at time code {code:g} is not after the last one ({self._time_codes[-1]:g}); "
                              f"frames must be taken less often than once a step and in order")
-        d = self.info.dimension
-        positions, velocities = np.asarray(frame.positions), np.asarray(frame.velocities)
-        if positions.ndim != 2 or positions.shape[1] != d or velocities.shape != positions.shape:
-            raise ValueError(f"expected (N, {d}) positions and velocities, got {positions.shape} "
-                             f"and {velocities.shape}")
-        active = getattr(frame, "active", None)
-        keep = slice(None) if active is None or np.all(active) else np.asarray(active, dtype=bool)
-        x = _as_vec3(positions[keep], d)
-        u = _as_vec3(velocities[keep], d)
-        ids = np.ascontiguousarray(np.asarray(frame.ids)[keep], dtype=np.int64)
-        pressure = np.ascontiguousarray(np.asarray(frame.pressures)[keep], dtype=np.float32)
+        x, u, ids, pressure = self._frame_arrays(frame, where)
         speed = np.sqrt(np.einsum("ij,ij->i", u, u, dtype=np.float32))
         new_ids = self._ids is None or not np.array_equal(ids, self._ids)
         # Vt arrays are built before any sample is authored, so an interruption while they are
@@ -333,6 +352,44 @@ class UsdWriter:
         self._unsaved_bytes += x.nbytes + u.nbytes + pressure.nbytes + speed.nbytes + (ids.nbytes if new_ids else 0)
         if self._unsaved_frames >= self.save_every or self._unsaved_bytes >= self.save_bytes:
             self._save()
+
+    def _frame_arrays(self, frame, where: str) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The particles of ``frame`` to write, as (N, 3) float32 x and u, int64 ids and float32
+        pressures, once their shapes, types and values are checked; ``where`` names the frame."""
+        d = self.info.dimension
+        positions = _numbers(frame, "positions", where)
+        velocities = _numbers(frame, "velocities", where)
+        if positions.ndim != 2 or positions.shape[1] != d:
+            raise ValueError(f"{where}: positions have shape {positions.shape}, expected (N, {d})")
+        n = len(positions)
+        if velocities.shape != positions.shape:
+            raise ValueError(f"{where}: velocities have shape {velocities.shape}, expected {positions.shape} "
+                             f"like the positions")
+        pressures = _numbers(frame, "pressures", where)
+        ids = _numbers(frame, "ids", where)
+        active = getattr(frame, "active", None)
+        active = None if active is None else _numbers(frame, "active", where)
+        for name, a in (("pressures", pressures), ("ids", ids), ("active", active)):
+            if a is not None and a.shape != (n,):
+                raise ValueError(f"{where}: {name} have shape {a.shape}, expected ({n},), one for each of the "
+                                 f"{n} particles of the positions")
+        if ids.dtype.kind not in "iu":
+            raise ValueError(f"{where}: ids must be whole numbers, got dtype {ids.dtype}")
+        if active is not None and active.dtype.kind not in "biu":
+            raise ValueError(f"{where}: active must be booleans, got dtype {active.dtype}")
+        keep = slice(None) if active is None or active.all() else active.astype(bool)
+        x = _as_vec3(positions[keep], d)
+        u = _as_vec3(velocities[keep], d)
+        ids = np.ascontiguousarray(ids[keep], dtype=np.int64)
+        pressure = np.ascontiguousarray(pressures[keep], dtype=np.float32)
+        # Checked as float32, as written: a float64 beyond float32's range would be written as inf.
+        for name, a in (("positions", x), ("velocities", u), ("pressures", pressure)):
+            if not np.isfinite(a).all():
+                bad = ~np.isfinite(a.reshape(len(a), -1)).all(axis=1)
+                raise ValueError(f"{where}: {name} hold NaN or inf (as float32) for {int(bad.sum())} of "
+                                 f"{len(a)} particles (first: id {int(ids[bad][0])}); the run diverged, or "
+                                 f"the arrays are not the simulation's")
+        return x, u, ids, pressure
 
     def _save(self, complete: bool = False) -> None:
         """Bring the time range and frame count up to date and append the new samples to the file."""
@@ -358,14 +415,39 @@ class UsdWriter:
     def close(self) -> UsdExportResult:
         """Finish the file and move it onto the destination. Idempotent.
 
+        No temporary file outlives a failure here: if the file cannot be finished (the
+        destination has become a directory, a full disk), the frames go to the partial file as
+        with :meth:`abort`; if the finished file cannot be moved onto the destination, it is removed.
+
         Returns:
             The :class:`UsdExportResult`, also kept in :attr:`result`.
+
+        Raises:
+            OSError: The file could not be finished or moved; the message says where the frames are.
         """
         if self._stage is None:
             return self.result
-        self._save(complete=True)
+        try:
+            _refuse_directory(self.path)
+            self._save(complete=True)
+        except OSError as e:
+            kept = self._abort(warn=False)
+            fate = (f"the {kept.frames} frame(s) written are kept in {kept.path}" if kept.path is not None
+                    else kept.problem or "no frame was written")
+            raise type(e)(f"{e}; {fate}") from None
+        except BaseException as e:  # Ctrl-C while saving: as inside the with block
+            kept = self._abort(warn=False)
+            if kept.problem is not None:
+                e.add_note(f"USD export: {kept.problem}")
+            raise
         self._release()
-        os.replace(self.temp_path, self.path)
+        try:
+            os.replace(self.temp_path, self.path)
+        except OSError as e:
+            _remove(self.temp_path)
+            problem = f"cannot move the finished file onto {self.path}: {_reason(e)}"
+            self.result = UsdExportResult(None, False, 0, 0.0, 0.0, self.fps, problem=problem)
+            raise type(e)(f"{problem}; its {self.frames_written} frame(s) are lost") from None
         self.result = self._make_result(self.path, complete=True)
         return self.result
 
@@ -373,13 +455,21 @@ class UsdWriter:
         """Stop early: keep the complete frames written so far in the partial file. Idempotent.
 
         The destination is left as it was. With no complete frame, or if the frames cannot be
-        saved (a full disk), nothing is kept: a file is either finalised or removed.
+        kept (a full disk, a directory at the partial name), nothing is kept: a file is either
+        finalised or removed. abort runs while another error propagates, so it raises nothing
+        of its own: why the frames could not be kept is in the result's ``problem`` and a
+        RuntimeWarning.
 
         Returns:
             The :class:`UsdExportResult`; its ``path`` is the partial file, or None.
         """
+        return self._abort(warn=True)
+
+    def _abort(self, warn: bool) -> UsdExportResult:
         if self._stage is None:
             return self.result
+        target = partial_path(self.path)
+        problem = None
         try:
             if self._authoring is not None:
                 for attr in (self._x_attr, self._u_attr, self._p_attr, self._speed_attr, self._extent_attr,
@@ -390,16 +480,23 @@ class UsdWriter:
             keep = self.frames_written > 0
             if keep:
                 self._save()
-        except Exception:  # noqa: BLE001 - the caller's exception matters more than this one
+        except Exception as e:  # noqa: BLE001 - the caller's exception matters more than this one
             keep = False
+            problem = f"cannot save the {self.frames_written} frame(s) written: {e}"
         self._release()
         if keep:
-            target = partial_path(self.path)
-            os.replace(self.temp_path, target)
+            try:
+                os.replace(self.temp_path, target)
+            except OSError as e:
+                keep = False
+                problem = f"cannot keep the {self.frames_written} frame(s) written in {target}: {_reason(e)}"
+        if keep:
             self.result = self._make_result(target, complete=False)
         else:
-            self.temp_path.unlink(missing_ok=True)
-            self.result = UsdExportResult(None, False, 0, 0.0, 0.0, self.fps)
+            _remove(self.temp_path)
+            self.result = UsdExportResult(None, False, 0, 0.0, 0.0, self.fps, problem=problem)
+        if problem is not None and warn:
+            warnings.warn(f"USD export: {problem}", RuntimeWarning, stacklevel=3)
         return self.result
 
     def _make_result(self, path: Path, complete: bool) -> UsdExportResult:
@@ -413,7 +510,10 @@ class UsdWriter:
         if exc_type is None:
             self.close()
         else:
-            self.abort()
+            # The block's exception propagates as it is; why its frames are lost is a note on it.
+            kept = self._abort(warn=False)
+            if kept.problem is not None and exc is not None:
+                exc.add_note(f"USD export: {kept.problem}")
         return False
 
     def __del__(self):
@@ -443,10 +543,21 @@ def write_usd(sim, path: str | os.PathLike, end_time: float | None = None, fps: 
     Returns:
         The :class:`UsdExportResult`. On an exception, the partial file is kept (see
         :class:`UsdWriter`) and the exception propagates.
+
+    Raises:
+        TypeError, ValueError, OSError: Bad arguments or destination, refused before the first
+            step (see :class:`UsdWriter`), naming the argument.
     """
-    fps = float(sim.scene.numerics.output_fps if fps is None else fps)
+    if not hasattr(sim, "frames"):
+        raise TypeError(f"sim must be a mpswarp.Simulation, got {type(sim).__name__}")
+    if end_time is not None:
+        end_time = check_finite(end_time, "end_time")
+        if end_time < 0:
+            raise ValueError(f"end_time must be at least 0 s, got {end_time!r}")
+    if on_frame is not None and not callable(on_frame):
+        raise TypeError(f"on_frame must be callable or None, got {type(on_frame).__name__} {on_frame!r}")
     with UsdWriter(path, sim, fps=fps, prim=prim, walls=walls, **writer_options) as writer:
-        for frame in sim.frames(end_time=end_time, fps=fps):
+        for frame in sim.frames(end_time=end_time, fps=writer.fps):
             writer.write_frame(frame)
             if on_frame is not None:
                 on_frame(frame)
@@ -470,6 +581,77 @@ def _extent(x: np.ndarray, radius: float):
     lo = [float(x[:, k].min()) - radius for k in range(3)]
     hi = [float(x[:, k].max()) + radius for k in range(3)]
     return Vt.Vec3fArray([Gf.Vec3f(*lo), Gf.Vec3f(*hi)])
+
+
+def _file_name(name: str, value) -> str:
+    """``value`` as a file name, or a TypeError/ValueError naming the argument ``name``."""
+    if isinstance(value, os.PathLike):
+        value = os.fspath(value)
+    if not isinstance(value, str):
+        raise TypeError(f"{name} must be a file name (str or os.PathLike of str), got {type(value).__name__} "
+                        f"{value!r}")
+    if not value.strip():
+        raise ValueError(f"{name} is empty")
+    return value
+
+
+def _check_info(info: StageInfo, walls: bool) -> None:
+    """Refuse stage info that would fail, or write nonsense, once the file exists."""
+    if not isinstance(info.name, str):
+        raise TypeError(f"name must be a str, got {type(info.name).__name__} {info.name!r}")
+    if isinstance(info.dimension, (bool, np.bool_)) or info.dimension not in (2, 3):
+        raise ValueError(f"dimension must be 2 or 3, got {info.dimension!r}")
+    check_positive(info.particle_spacing, "particle_spacing")
+    check_positive(info.fps, "fps")
+    if info.time_step is not None:
+        check_positive(info.time_step, "time_step")
+    if walls:
+        if info.wall_positions is None:
+            raise ValueError("walls=True needs StageInfo.wall_positions")
+        x = _numbers(info, "wall_positions", "stage info")
+        if x.ndim != 2 or x.shape[1] != info.dimension:
+            raise ValueError(f"wall_positions have shape {x.shape}, expected (N, {info.dimension})")
+        if not np.isfinite(x).all():
+            raise ValueError("wall_positions hold NaN or inf")
+
+
+def _field(frame, name: str):
+    try:
+        return getattr(frame, name)
+    except AttributeError:
+        raise TypeError(f"a frame needs {name!r}, as mpswarp.Frame has; {type(frame).__name__} has none") from None
+
+
+def _numbers(holder, name: str, where: str) -> np.ndarray:
+    """``holder.name`` as a numpy array of numbers (booleans included), or an error naming it."""
+    value = _field(holder, name)
+    try:
+        a = np.asarray(value)
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"{where}: {name} is not an array of numbers ({e})") from None
+    if a.dtype.kind not in "biuf":
+        raise ValueError(f"{where}: {name} must be numbers, got dtype {a.dtype}")
+    return a
+
+
+def _refuse_directory(path: Path) -> None:
+    # os.replace onto a symbolic link replaces the link, so only a real directory is in the way.
+    if path.is_dir() and not path.is_symlink():
+        raise IsADirectoryError(f"cannot write {path}: it is a directory")
+
+
+def _reason(e: OSError) -> str:
+    """What went wrong, without the temporary's hidden name that ``str(e)`` of os.replace holds."""
+    if isinstance(e, IsADirectoryError):
+        return "it is a directory"
+    return e.strerror or str(e)
+
+
+def _remove(path: Path) -> None:
+    try:
+        path.unlink(missing_ok=True)
+    except OSError:  # nothing better to do while another error is on its way
+        pass
 
 
 def _tf_message(e: Exception) -> str:

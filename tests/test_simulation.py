@@ -6,7 +6,7 @@ import pytest
 import mpswarp
 from conftest import small_scene
 from mpswarp import SimulationError
-from mpswarp.particles import generate_particles
+from mpswarp.particles import Particles, generate_particles
 
 
 def tiny(**changes):
@@ -110,3 +110,203 @@ def test_graph_replays_after_a_recapture_and_a_diagnostic_grid(cuda_device):
     sim.step(7)
     assert sim.step_count == plain.step_count
     assert np.abs(sim.particle_positions() - plain.particle_positions()).max() < 1e-5 * scene.l0
+
+
+# -- bad input: refused up front, with the argument named ---------------------------------
+
+
+def test_search_override_must_be_a_known_loop():
+    """search= is one of scene.SEARCHES, as grid= is one of GRIDS; a wrong one is not run as the
+    particle loop."""
+    scene = tiny()
+    with pytest.raises(ValueError, match=r"search must be one of 'particle-loop', 'cell-loop', 'all-pairs', got 'bogus'"):
+        mpswarp.Simulation(scene, device="cpu", search="bogus")
+    model = mpswarp.Model(scene, device="cpu")
+    with pytest.raises(ValueError, match="search must be one of"):
+        mpswarp.Solver(model, search="bogus")
+    with pytest.raises(ValueError, match="grid must be one of"):
+        mpswarp.Solver(model, grid="")  # not the scene's grid in disguise
+
+
+@pytest.mark.parametrize("name,value,error", [
+    ("workers", -4, ValueError), ("workers", 0, ValueError), ("workers", 2.9, TypeError),
+    ("workers", "x", TypeError), ("workers", True, TypeError),
+    ("x_bins", 2.7, TypeError), ("x_bins", "abc", TypeError), ("x_bins", float("nan"), TypeError),
+    ("x_bins", 0, ValueError), ("row_split", 1.5, TypeError), ("row_split", 0, ValueError),
+])
+def test_integer_arguments_are_integers_in_range(name, value, error):
+    """No clamping (workers=-4 ran on 1 thread), no truncation (x_bins=2.7 ran as 2), no raw
+    int() message: an error that names the argument."""
+    with pytest.raises(error, match=rf"^{name} must be "):
+        mpswarp.Simulation(tiny(), device="cpu", **{name: value})
+
+
+def test_integer_arguments_take_numpy_integers_and_none():
+    sim = mpswarp.Simulation(tiny(), device="cpu", workers=np.int64(2), x_bins=np.int32(2), row_split=None)
+    assert (sim.solver.workers, sim.model.x_bins, sim.model.row_split) == (2, 2, 1)
+    assert type(sim.model.x_bins) is int
+    with pytest.raises(TypeError, match="^lanes must be an integer"):
+        sim.set_particle_lanes(1.5)
+
+
+@pytest.mark.parametrize("scene", [123, {"name": "dam_break_2d"}, b"dam_break_2d", 1.5])
+def test_scene_of_the_wrong_type_says_what_is_accepted(scene):
+    with pytest.raises(TypeError, match="scene must be a Scene, a scene file path, a built-in scene name or None"):
+        mpswarp.Simulation(scene, device="cpu")
+
+
+@pytest.mark.parametrize("call,error,match", [
+    pytest.param(lambda s: s.step(-1), ValueError, "^count must be >= 0", id="step-negative"),
+    pytest.param(lambda s: s.step(1.5), TypeError, "^count must be an integer", id="step-float"),
+    pytest.param(lambda s: s.step(True), TypeError, "^count must be an integer", id="step-bool"),
+    pytest.param(lambda s: s.advance_to(float("nan")), ValueError, "^t must be a finite time", id="advance-nan"),
+    pytest.param(lambda s: s.advance_to(float("inf")), ValueError, "^t must be a finite time", id="advance-inf"),
+    pytest.param(lambda s: s.advance_to(-0.1), ValueError, "^t must be a finite time >= 0", id="advance-negative"),
+    pytest.param(lambda s: s.advance_to("0.1"), TypeError, "^t must be a number", id="advance-str"),
+    pytest.param(lambda s: s.advance_to(1e30), ValueError, "^t = 1e.30 s needs .* steps .* more than 1e.09",
+                 id="advance-beyond-max-steps"),
+])
+def test_stepping_arguments(call, error, match):
+    sim = mpswarp.Simulation(tiny(), device="cpu")
+    with pytest.raises(error, match=match):
+        call(sim)
+    assert sim.step_count == 0
+    sim.step(0)  # no step, as documented
+    sim.advance_to(np.float32(0.0))
+    assert sim.step_count == 0
+
+
+@pytest.mark.parametrize("kwargs,error,match", [
+    pytest.param(dict(fps=0), ValueError, "^fps must be a positive, finite rate", id="fps-0"),
+    pytest.param(dict(fps=-5), ValueError, "^fps must be a positive, finite rate", id="fps-negative"),
+    pytest.param(dict(fps=float("nan")), ValueError, "^fps must be a positive, finite rate", id="fps-nan"),
+    pytest.param(dict(fps=float("inf")), ValueError, "^fps must be a positive, finite rate", id="fps-inf"),
+    pytest.param(dict(fps=1e10), ValueError, r"^fps: a frame \(1/1e\+10 s\) is shorter than one step", id="fps-1e10"),
+    pytest.param(dict(fps="30"), TypeError, "^fps must be a number", id="fps-str"),
+    pytest.param(dict(end_time=-1), ValueError, "^end_time must be a finite time >= 0", id="end-time-negative"),
+    pytest.param(dict(end_time=float("nan")), ValueError, "^end_time must be a finite time", id="end-time-nan"),
+    pytest.param(dict(end_time=1e300), ValueError, "^end_time = 1e.300 s needs", id="end-time-1e300"),
+])
+def test_frames_arguments_refused_at_the_call(kwargs, error, match):
+    """Refused when frames() is called, not at the first frame, and before any step."""
+    sim = mpswarp.Simulation(tiny(), device="cpu")
+    with pytest.raises(error, match=match):
+        sim.frames(**kwargs)
+    assert sim.step_count == 0
+
+
+def test_frames_at_one_step_a_frame_are_allowed():
+    sim = mpswarp.Simulation(tiny(), device="cpu")
+    steps = [f.step for f in sim.frames(end_time=3 * sim.dt, fps=1.0 / sim.dt)]
+    assert steps == [0, 1, 2, 3]
+
+
+def test_frames_never_repeat_a_step():
+    """A last, shorter frame that lands on the last whole frame's step is not yielded again
+    (it repeated that frame, which a USD export refuses)."""
+    sim = mpswarp.Simulation(tiny(), device="cpu")
+    dt, fps = sim.dt, 100.0
+    steps_to = lambda t: int(np.ceil(t / dt - 1e-6))  # advance_to's step
+    m = next(m for m in range(1, 30) if steps_to(m / fps) * dt - m / fps > 0.6 * dt)
+    end = (steps_to(m / fps) - 0.05) * dt  # after frame m by more than half a step, on its step
+    steps = [f.step for f in sim.frames(end_time=end, fps=fps)]
+    assert steps == [steps_to(k / fps) for k in range(m + 1)]
+
+
+def test_frames_go_on_from_the_current_time():
+    """After some steps, frames() starts with the current state and then yields the frames a run
+    from t = 0 has after it, each at a later step; an end time already passed is refused."""
+    scene = tiny()
+    fresh = mpswarp.Simulation(scene, device="cpu")
+    fps, end = 1000.0, 0.0105
+    whole = [(f.step, f.positions) for f in fresh.frames(end_time=end, fps=fps)]
+    sim = mpswarp.Simulation(scene, device="cpu")
+    sim.step(5)
+    now = sim.fluid_positions()
+    frames = list(sim.frames(end_time=end, fps=fps))
+    assert frames[0].step == 5 and frames[0].time == pytest.approx(5 * sim.dt)
+    np.testing.assert_array_equal(frames[0].positions, now)
+    assert [f.step for f in frames[1:]] == [s for s, _ in whole if s > 5]
+    assert np.all(np.diff([f.time for f in frames]) > 0)
+    np.testing.assert_array_equal(frames[-1].positions, whole[-1][1])
+    assert sim.frames(end_time=sim.time - 0.5 * sim.dt) is not None  # within a step: allowed
+    with pytest.raises(ValueError, match=r"^end_time = 0.001 s is before the current time"):
+        sim.frames(end_time=0.001)
+
+
+def test_usd_export_of_a_simulation_that_has_stepped(tmp_path):
+    pytest.importorskip("pxr")
+    from mpswarp.usd import write_usd
+
+    sim = mpswarp.Simulation(tiny(), device="cpu")
+    sim.step(5)
+    result = write_usd(sim, tmp_path / "stepped.usdc", end_time=0.0105, fps=1000.0)
+    assert result.frames == 1 + 10 and result.complete  # t = 5 dt, then 0.002 .. 0.01 s and the end
+
+
+def particles_with(change):
+    p = generate_particles(tiny())
+    p = Particles(p.positions.copy(), p.velocities.copy(), p.kinds.copy())
+    return change(p) or p
+
+
+def beyond_float32(x):
+    """float64 positions with one coordinate beyond float32's range (inf once cast)."""
+    x = x.astype(np.float64)
+    x[3, 1] = 1e39
+    return x
+
+
+def _set(p, field, index, value):
+    getattr(p, field)[index] = value
+
+
+@pytest.mark.parametrize("change,error,match", [
+    pytest.param(lambda p: _set(p, "positions", (3, 0), np.nan), ValueError,
+                 r"^particles.positions: 1 row\(s\) not finite .*particle 3", id="nan-position"),
+    pytest.param(lambda p: Particles(beyond_float32(p.positions), p.velocities, p.kinds), ValueError,
+                 r"^particles.positions: .*not finite in float32", id="position-beyond-float32"),
+    pytest.param(lambda p: _set(p, "velocities", (7, 1), np.inf), ValueError,
+                 r"^particles.velocities: .*particle 7", id="inf-velocity"),
+    pytest.param(lambda p: Particles(p.positions[:, :2], p.velocities, p.kinds), ValueError,
+                 r"^particles.positions must be an \(N, 3\) array .*got shape \(\d+, 2\)", id="positions-n-by-2"),
+    pytest.param(lambda p: Particles(p.positions, p.velocities[:-5], p.kinds), ValueError,
+                 r"^particles.velocities must have the positions' shape", id="short-velocities"),
+    pytest.param(lambda p: Particles(p.positions, p.velocities, p.kinds[:-1]), ValueError,
+                 r"^particles.kinds must have shape", id="short-kinds"),
+    pytest.param(lambda p: Particles([["a", 0, 0]], p.velocities, p.kinds), TypeError,
+                 r"^particles.positions must be an \(N, 3\) array of numbers", id="positions-not-numbers"),
+    pytest.param(lambda p: _set(p, "kinds", -1, 7), ValueError,
+                 r"^particles.kinds must be 0 \(fluid\), 1 \(wall\) or 2 \(dummy\)", id="kind-7"),
+    pytest.param(lambda p: _set(p, "kinds", -1, mpswarp.RETIRED), ValueError,
+                 r"^particles.kinds must be 0", id="kind-retired"),
+    pytest.param(lambda p: Particles(p.positions, p.velocities, p.kinds.astype(float)), TypeError,
+                 r"^particles.kinds must be integers", id="float-kinds"),
+    pytest.param(lambda p: _set(p, "kinds", slice(None), mpswarp.WALL), ValueError,
+                 r"^particles.kinds holds no fluid", id="no-fluid"),
+    pytest.param(lambda p: _set(p, "kinds", 0, mpswarp.WALL), ValueError,
+                 r"^particles.kinds: the fluid must come first", id="fluid-not-first"),
+    pytest.param(lambda p: _set(p, "positions", (4, 2), 0.01), ValueError,
+                 r"^particles.positions: a 2D scene needs z = 0", id="2d-position-z"),
+    pytest.param(lambda p: _set(p, "velocities", (4, 2), 0.1), ValueError,
+                 r"^particles.velocities: a 2D scene needs z = 0", id="2d-velocity-z"),
+    pytest.param(lambda p: (p.positions, p.velocities, p.kinds), TypeError,
+                 r"^particles must be a Particles", id="not-particles"),
+])
+def test_particles_checked_up_front(change, error, match):
+    """Given particles are checked where the model takes them, not reported later as a diverged
+    run, a Warp error, an IndexError or fluid out of order."""
+    with pytest.raises(error, match=match):
+        mpswarp.Simulation(tiny(), device="cpu", particles=particles_with(change))
+
+
+def test_given_particles_run_as_before():
+    """Checked particles are the arrays the model always built from: the same run."""
+    scene = tiny()
+    p = generate_particles(scene)
+    a = mpswarp.Simulation(scene, device="cpu", particles=p)
+    b = mpswarp.Simulation(scene, device="cpu")
+    a.step(10)
+    b.step(10)
+    np.testing.assert_array_equal(a.particle_positions(), b.particle_positions())
+    assert np.all(p.velocities == generate_particles(scene).velocities)  # the caller's arrays untouched

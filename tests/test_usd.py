@@ -334,6 +334,198 @@ def test_rejects_what_it_cannot_stream(tmp_path):
             usd.write_frame(synthetic_frame(10, 1, 30.0))
 
 
+
+# -- refused input and failures at the end ---------------------------------------------------
+
+def only_entries(directory) -> list[str]:
+    """What ``directory`` holds; a temporary of the writer would show here as a hidden ``.*.tmp.usdc``."""
+    return sorted(p.name for p in directory.iterdir())
+
+
+def test_a_directory_at_the_destination_is_refused_before_the_run(tmp_path):
+    """``out.usdc`` an existing directory: refused when the writer is made, before any step, naming it."""
+    (tmp_path / "out.usdc").mkdir()
+    info = StageInfo("synthetic", 3, 0.01, fps=30.0)
+    with pytest.raises(IsADirectoryError, match=r"out\.usdc.*is a directory"):
+        UsdWriter(tmp_path / "out.usdc", info)
+    sim = mpswarp.Simulation(tiny_dam_break_2d(), device="cpu")
+    with pytest.raises(IsADirectoryError, match=r"out\.usdc.*is a directory"):
+        write_usd(sim, tmp_path / "out.usdc", end_time=0.02)
+    assert sim.step_count == 0
+    assert only_entries(tmp_path) == ["out.usdc"] and not list((tmp_path / "out.usdc").iterdir())
+
+
+def test_cli_refuses_a_directory_at_the_usd_path_in_one_line(tmp_path, capsys):
+    scene = tmp_path / "tiny.toml"
+    scene.write_text(TINY_TOML)
+    (tmp_path / "isdir.usdc").mkdir()
+    assert cli.main(["run", str(scene), "--quiet", "--usd", str(tmp_path / "isdir.usdc")]) == 2
+    out, err = capsys.readouterr()
+    assert "Traceback" not in err and "isdir.usdc" in err and "is a directory" in err, err
+    assert "tiny:" not in out  # no summary line: nothing was run
+    assert only_entries(tmp_path) == ["isdir.usdc", "tiny.toml"]
+
+
+def test_a_destination_that_becomes_a_directory_keeps_the_frames_in_the_partial_file(tmp_path):
+    """The directory appears during the run: close() fails naming it, the frames go to the partial file."""
+    path = tmp_path / "out.usdc"
+    with pytest.raises(IsADirectoryError, match=r"out\.usdc.*is a directory") as caught:
+        with UsdWriter(path, StageInfo("synthetic", 3, 0.01, fps=30.0)) as usd:
+            for k in range(3):
+                usd.write_frame(synthetic_frame(10, k, 30.0))
+            path.mkdir()
+    assert "out.partial.usdc" in str(caught.value)
+    assert only_entries(tmp_path) == ["out.partial.usdc", "out.usdc"]
+    assert usd.result.path == partial_path(path) and usd.result.frames == 3 and not usd.result.complete
+    stage = Usd.Stage.Open(str(usd.result.path))
+    layer_data = stage.GetRootLayer().customLayerData
+    assert not layer_data["mpswarp:complete"] and layer_data["mpswarp:framesWritten"] == 3
+
+
+def test_a_failed_final_move_removes_the_temporary(tmp_path, monkeypatch):
+    """Whatever stops the last rename (here a refused permission), the hidden temporary goes with it."""
+    path = tmp_path / "out.usdc"
+    usd = UsdWriter(path, StageInfo("synthetic", 3, 0.01, fps=30.0))
+    usd.write_frame(synthetic_frame(10, 0, 30.0))
+
+    def refuse(src, dst):
+        raise PermissionError(13, "Permission denied", str(src), None, str(dst))
+
+    monkeypatch.setattr(mpswarp.usd.os, "replace", refuse)
+    with pytest.raises(PermissionError, match=r"out\.usdc.*Permission denied"):
+        usd.close()
+    monkeypatch.undo()
+    assert only_entries(tmp_path) == []
+    assert usd.result.path is None and not usd.result.complete
+
+
+def test_the_run_error_survives_a_directory_at_the_partial_path(tmp_path):
+    """The run's own error propagates; the frames that cannot be kept are a note on it, and no temporary stays."""
+    path = tmp_path / "out.usdc"
+    partial_path(path).mkdir()
+    with pytest.raises(RuntimeError, match="particle escaped") as caught:
+        with UsdWriter(path, StageInfo("synthetic", 3, 0.01, fps=30.0)) as usd:
+            for k in range(2):
+                usd.write_frame(synthetic_frame(10, k, 30.0))
+            raise RuntimeError("particle escaped")
+    notes = " ".join(getattr(caught.value, "__notes__", []))
+    assert "out.partial.usdc" in notes and "is a directory" in notes, notes
+    assert only_entries(tmp_path) == ["out.partial.usdc"]
+    assert usd.result.path is None and "is a directory" in usd.result.problem
+
+    usd = UsdWriter(path, StageInfo("synthetic", 3, 0.01, fps=30.0))
+    usd.write_frame(synthetic_frame(10, 0, 30.0))
+    with pytest.warns(RuntimeWarning, match=r"out\.partial\.usdc.*is a directory"):
+        assert usd.abort().path is None
+    assert only_entries(tmp_path) == ["out.partial.usdc"]
+
+
+def test_cli_run_error_survives_a_directory_at_the_partial_path(tmp_path, capsys, monkeypatch):
+    """``mpswarp run`` stopped by an escaped particle prints that error, not the failed move of the partial file."""
+    scene = tmp_path / "tiny.toml"
+    scene.write_text(TINY_TOML)
+    real_frames = mpswarp.Simulation.frames
+
+    def frames_then_escape(self, *args, **kwargs):
+        for k, frame in enumerate(real_frames(self, *args, **kwargs)):
+            if k == 2:
+                raise mpswarp.SimulationError("step 7: 1 fluid particle(s) left the simulation box")
+            yield frame
+
+    monkeypatch.setattr(mpswarp.Simulation, "frames", frames_then_escape)
+    (tmp_path / "out.partial.usdc").mkdir()
+    assert cli.main(["run", str(scene), "--quiet", "--usd", str(tmp_path / "out.usdc")]) == 2
+    err = capsys.readouterr().err
+    assert "mpswarp: error: step 7: 1 fluid particle(s) left the simulation box" in err, err
+    assert "out.partial.usdc: it is a directory" in err, err  # the abort's warning
+    assert "Errno" not in err and "Traceback" not in err, err
+    assert only_entries(tmp_path) == ["out.partial.usdc", "tiny.toml"]
+
+
+def frame_with(n: int = 10, k: int = 0, **changes) -> mpswarp.Frame:
+    return dataclasses.replace(synthetic_frame(n, k, 30.0), **changes)
+
+
+def bad_frame(case: str) -> tuple[mpswarp.Frame, str]:
+    """A frame at t = 1/30 s with one defect, and the pattern the refusal must match."""
+    x = synthetic_frame(10, 1, 30.0).positions
+    nan_x, inf_u, nan_p = x.copy(), x * 0.5, x[:, 0].copy()
+    nan_x[3, 1], inf_u[7, 0], nan_p[2] = np.nan, -np.inf, np.nan
+    cases = {
+        "nan-x": ({"positions": nan_x}, r"positions.*NaN or inf.*1 of 10 particles"),
+        "inf-u": ({"velocities": inf_u}, r"velocities.*NaN or inf"),
+        "nan-p": ({"pressures": nan_p}, r"pressures.*NaN or inf"),
+        "short-p": ({"pressures": np.zeros(9, np.float32)}, r"pressures.*\(9,\).*10 particles"),
+        "long-ids": ({"ids": np.arange(11)}, r"ids.*\(11,\).*10 particles"),
+        "float-ids": ({"ids": np.arange(10) + 0.5}, r"ids.*whole numbers"),
+        "long-active": ({"active": np.ones(12, bool)}, r"active.*\(12,\).*10 particles"),
+        "str-x": ({"positions": x.astype(str)}, r"positions.*numbers"),
+        "2d-u": ({"velocities": x[:, :2]}, r"velocities.*\(10, 2\)"),
+        "nan-time": ({"time": float("nan")}, r"time.*nan"),
+    }
+    changes, message = cases[case]
+    return frame_with(k=1, **changes), message if case == "nan-time" else r"t = 0\.0333\d* s.*" + message
+
+
+@pytest.mark.parametrize("case", ["nan-x", "inf-u", "nan-p", "short-p", "long-ids", "float-ids", "long-active",
+                                  "str-x", "2d-u", "nan-time"])
+def test_write_frame_refuses_a_bad_frame_and_writes_nothing_of_it(tmp_path, case):
+    """Each refusal names the frame's time and the problem; the frames before and after are unharmed."""
+    frame, message = bad_frame(case)
+    path = tmp_path / "out.usdc"
+    with UsdWriter(path, StageInfo("synthetic", 3, 0.01, fps=30.0)) as usd:
+        usd.write_frame(frame_with(k=0))
+        with pytest.raises(ValueError, match=message):
+            usd.write_frame(frame)
+        usd.write_frame(frame_with(k=2))
+    assert usd.result.frames == 2
+    stage = Usd.Stage.Open(str(path))
+    for attr in stage.GetPrimAtPath("/Simulation/Fluid").GetAttributes():
+        assert attr.GetTimeSamples() in ([], [0.0, 2.0], [0.0]), (attr.GetName(), attr.GetTimeSamples())
+    assert validation_errors(path) == []
+
+
+def test_a_retired_particle_may_hold_nan(tmp_path):
+    """Only the particles written are checked: a retired one is left out whatever its position."""
+    x = synthetic_frame(10, 0, 30.0).positions.copy()
+    x[4] = np.nan
+    active = np.ones(10, bool)
+    active[4] = False
+    with UsdWriter(tmp_path / "out.usdc", StageInfo("synthetic", 3, 0.01, fps=30.0)) as usd:
+        usd.write_frame(frame_with(positions=x, active=active))
+    assert read(tmp_path / "out.usdc", "ids", 0).tolist() == [0, 1, 2, 3, 5, 6, 7, 8, 9]
+
+
+@pytest.mark.parametrize("argument, value, error", [
+    ("path", 123, TypeError), ("path", b"out.usdc", TypeError), ("fps", "x", TypeError),
+    ("fps", float("nan"), ValueError), ("fps", True, TypeError), ("save_every", "3", TypeError),
+    ("save_every", 2.5, TypeError), ("save_every", 0, ValueError), ("save_bytes", "1e6", TypeError),
+    ("save_bytes", -1, ValueError), ("end_time", "1", TypeError), ("end_time", -0.1, ValueError),
+    ("end_time", float("inf"), ValueError), ("walls", "no", TypeError), ("prim", ["points"], ValueError),
+    ("on_frame", "print", TypeError),
+])
+def test_write_usd_names_a_bad_argument(tmp_path, argument, value, error):
+    """A bad argument to write_usd is refused before any step, naming the argument, and leaves no file."""
+    sim = mpswarp.Simulation(tiny_dam_break_2d(), device="cpu")
+    arguments = {"path": tmp_path / "out.usdc", "end_time": 0.02, argument: value}
+    with pytest.raises(error, match=rf"^{argument}\b"):
+        write_usd(sim, **arguments)
+    assert sim.step_count == 0 and only_entries(tmp_path) == []
+
+
+def test_usd_writer_names_a_bad_source_or_stage_info(tmp_path):
+    with pytest.raises(TypeError, match="source"):
+        UsdWriter(tmp_path / "out.usdc", "dam_break_2d")
+    with pytest.raises(TypeError, match="fps"):
+        UsdWriter(tmp_path / "out.usdc", StageInfo("synthetic", 3, 0.01, fps="30"))
+    with pytest.raises(ValueError, match="particle_spacing"):
+        UsdWriter(tmp_path / "out.usdc", StageInfo("synthetic", 3, float("nan"), fps=30.0))
+    with pytest.raises(ValueError, match="wall_positions"):
+        UsdWriter(tmp_path / "out.usdc", StageInfo("synthetic", 3, 0.01, fps=30.0,
+                                                   wall_positions=np.zeros((4, 2))), walls=True)
+    assert only_entries(tmp_path) == []
+
+
 # -- memory ---------------------------------------------------------------------------------
 
 MEMORY_PROBE = """
