@@ -3,11 +3,19 @@
 from __future__ import annotations
 
 import argparse
+import math
 import sys
 import time
+import warnings
+
+from pathlib import Path
 
 from .errors import SceneError, SimulationError
 from .progress import RunProgress
+
+
+# The largest frame side of `mpswarp demo` (OpenGL's common render-buffer limit).
+MAX_FRAME_SIZE = 16384
 
 
 def _add_sim_arguments(p: argparse.ArgumentParser) -> None:
@@ -65,8 +73,8 @@ def _make_simulation(args):
 
     scene = resolve_scene(args.scene)
     if args.end_time is not None:
-        if not args.end_time > 0:
-            raise SceneError("--end-time", f"must be positive, got {args.end_time}")
+        if not (args.end_time > 0 and math.isfinite(args.end_time)):
+            raise SceneError("--end-time", f"must be a positive, finite time, got {args.end_time}")
         scene = scene.with_overrides(end_time=args.end_time)
     grid = args.grid or scene.numerics.grid
     if (args.search or scene.numerics.search) == "cell-loop" and grid != "dense":
@@ -88,8 +96,11 @@ def cmd_run(args) -> int:
     print(sim.describe(), file=sys.stderr)
     end = sim.scene.numerics.end_time
     fps = args.fps
-    if fps is not None and not fps > 0:
-        raise SceneError("--fps", f"must be positive, got {fps}")
+    if fps is not None:
+        if not (fps > 0 and math.isfinite(fps)):
+            raise SceneError("--fps", f"must be a positive, finite rate, got {fps}")
+        if fps * sim.dt > 1.0:
+            raise SceneError("--fps", f"a frame (1/{fps:g} s) is shorter than one step (dt = {sim.dt:g} s)")
     usd = _open_usd(args, sim, fps)
     progress = None if args.quiet else RunProgress(end)
     start = time.perf_counter()
@@ -103,9 +114,11 @@ def cmd_run(args) -> int:
         if usd:
             if progress:
                 progress.close()
-            kept = usd.abort()
+            with warnings.catch_warnings():  # (its reason, if it kept nothing, is said below)
+                warnings.simplefilter("ignore", RuntimeWarning)
+                kept = usd.abort()
             where = (f"{kept.path} holds the {kept.frames} frames written, {kept.time_span}" if kept.path
-                     else "no USD frame was complete")
+                     else kept.problem or "no USD frame was complete")
             print(f"mpswarp: run stopped early: {where}; {args.usd} not written", file=sys.stderr)
         raise
     usd_result = usd.close() if usd else None
@@ -159,6 +172,10 @@ def cmd_demo(args) -> int:
         raise SceneError("--size", f"expected WIDTHxHEIGHT, got {args.size!r}") from None
     if width < 16 or height < 16:
         raise SceneError("--size", f"at least 16x16 pixels, got {args.size}")
+    if width > MAX_FRAME_SIZE or height > MAX_FRAME_SIZE:
+        raise SceneError("--size", f"at most {MAX_FRAME_SIZE}x{MAX_FRAME_SIZE} pixels, got {args.size}")
+    if args.record is not None and Path(args.record).exists() and not Path(args.record).is_dir():
+        raise SceneError("--record", f"{args.record} is a file: --record names a folder for the PNG frames")
     if args.frames is not None and args.frames < 1:
         raise SceneError("--frames", f"must be positive, got {args.frames}")
     if args.steps_per_frame is not None and args.steps_per_frame < 0:
@@ -174,11 +191,18 @@ def cmd_demo(args) -> int:
             raise
         print(f"mpswarp: error: {e}", file=sys.stderr)
         return 2
+def _show_warning(message, category, filename, lineno, file=None, line=None) -> None:
+    print(f"mpswarp: warning: {message}", file=sys.stderr if file is None else file)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = _build_parser()
     args = parser.parse_args(argv)
     try:
-        return args.handler(args)
+        with warnings.catch_warnings():
+            if not args.debug:  # a warning (a time step adapted, say) as one line, as errors are
+                warnings.showwarning = _show_warning
+            return args.handler(args)
     except KeyboardInterrupt:
         print("mpswarp: interrupted", file=sys.stderr)
         return 130

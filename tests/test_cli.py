@@ -34,6 +34,9 @@ def test_scenes_listing(capsys):
     (["run", "hydrostatic_2d", "--end-time", "-1"], "--end-time"),
     (["run", "hydrostatic_2d", "--device", "cuda:7"], "--device"),
     (["run", "hydrostatic_2d", "--grid", "hash", "--search", "cell-loop"], "--search: the cell loop"),
+    (["run", "hydrostatic_2d", "--fps", "inf"], "--fps: must be a positive, finite rate"),
+    (["run", "hydrostatic_2d", "--fps", "1e10"], "--fps: a frame (1/1e+10 s) is shorter than one step"),
+    (["run", "hydrostatic_2d", "--end-time", "inf"], "--end-time: must be a positive, finite time"),
 ])
 def test_errors_are_one_line_exit_2(args, words, capsys):
     assert main(args) == 2
@@ -49,6 +52,13 @@ def test_bad_scene_file_subprocess(tmp_path):
     r = subprocess.run([sys.executable, "-m", "mpswarp", "run", str(scene)], capture_output=True, text=True)
     assert r.returncode == 2
     assert "particle_spacing: must be positive" in r.stderr and "Traceback" not in r.stderr
+
+
+def test_warnings_are_one_line(capsys):
+    """A scene whose time step is adapted (on_courant_violation = "adapt") warns in one line."""
+    assert main(["run", "courant_broken_2d", "--device", "cpu", "--end-time", "0.002", "--quiet"]) == 0
+    err = [line for line in capsys.readouterr().err.splitlines() if "warning" in line.lower()]
+    assert err and all(line.startswith("mpswarp: warning: numerics.time_step:") for line in err), err
 
 
 def test_debug_shows_traceback():

@@ -454,6 +454,7 @@ def test_cli_demo_headless_records_frames(tmp_path, capsys):
     assert rc == 0, err
     pngs = sorted(out.glob("frame_*.png"))
     assert [p.name for p in pngs] == ["frame_00000.png", "frame_00001.png", "frame_00002.png"]
+    assert not [p.name for p in out.iterdir() if p.suffix not in (".png", ".mp4")]  # no partial frame left
     first, last = read_png(pngs[0]), read_png(pngs[-1])
     assert first.shape == (120, 160, 3)
     assert fluid_pixels(last).sum() > 50 and not np.array_equal(first, last)
@@ -475,6 +476,20 @@ def test_cli_demo_rejects_bad_arguments(capsys):
     assert "--size" in capsys.readouterr().err
     assert main(["demo", "--headless", "--frames", "0"]) == 2
     assert "--frames" in capsys.readouterr().err
+    assert main(["demo", "--headless", "--size", "20000x100"]) == 2
+    assert "--size: at most" in capsys.readouterr().err
+    assert main(["demo", "--headless", "--egl-device", "99", "--frames", "1"]) == 2
+    err = capsys.readouterr().err
+    assert "--egl-device 99: this machine has" in err and "Traceback" not in err
+
+
+def test_cli_demo_record_into_a_file_is_refused(tmp_path, capsys):
+    from mpswarp.cli import main
+
+    target = tmp_path / "frames"
+    target.write_text("not a folder")
+    assert main(["demo", "--headless", "--frames", "1", "--record", str(target)]) == 2
+    assert "--record:" in capsys.readouterr().err and target.read_text() == "not a folder"
 
 
 def _run_python(code: str, env_extra: dict | None = None) -> subprocess.CompletedProcess:

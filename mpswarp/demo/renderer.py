@@ -41,6 +41,11 @@ def import_gl(headless: bool, egl_device: int | None = None):
         have = "headless" if pyglet.options["headless"] else "windowed"
         raise DemoUnavailable(f"pyglet was already set up {have} in this process; "
                               f"{'headless' if headless else 'windowed'} rendering needs a new process")
+    if headless and egl_device is not None:  # (pyglet's own refusal comes with a traceback)
+        try:
+            _check_egl_device(int(egl_device))
+        except ImportError as e:
+            raise DemoUnavailable(f"cannot load EGL ({e}); {GL_HINT}") from None
     pyglet.options["headless"] = headless
     if egl_device is not None:
         pyglet.options["headless_device"] = int(egl_device)
@@ -56,6 +61,20 @@ def import_gl(headless: bool, egl_device: int | None = None):
     import warp.render  # noqa: F401
 
     return pyglet
+
+
+def _check_egl_device(index: int) -> None:
+    """Refuse an EGL device index that this machine does not have (as pyglet's headless display
+    counts them)."""
+    from ctypes import byref
+
+    from pyglet.libs.egl import egl, eglext
+
+    count = egl.EGLint()
+    eglext.eglQueryDevicesEXT(0, None, byref(count))
+    if count.value > 0 and not 0 <= index < count.value:
+        raise DemoUnavailable(f"--egl-device {index}: this machine has {count.value} EGL device"
+                              f"{'s' if count.value != 1 else ''} (0 to {count.value - 1})")
 
 
 def open_renderer(device, title: str, width: int, height: int, headless: bool, camera: OrbitCamera,
