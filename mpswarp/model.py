@@ -332,16 +332,20 @@ class Model:
     def _check_capacity(self, total: int, fluid: int) -> None:
         if fluid == 0:
             raise SceneError("fluid", "the fluid blocks hold no lattice site (smaller than l0?)")
+        # the field to blame: the walls' and dummies' layers where they hold most of the particles
+        where = "particle_spacing" if 2 * fluid >= total else "tank.wall_layers / tank.dummy_layers"
         if total >= 2**30:
-            raise SceneError("particle_spacing", f"{total:,} particles exceed the int32 index range of the grid sort")
+            raise SceneError(where, f"{total:,} particles ({fluid:,} fluid) exceed the int32 index range of "
+                                    f"the grid sort")
         if self.bin_count >= 2**31 - 1:
             raise SceneError("particle_spacing",
                              f"{self.bin_count:,} bins of the grid sort exceed the int32 key range")
         need = total * (BYTES_PER_PARTICLE + 4 * (self.list_capacity + 1)) + (self.bin_count + 1) * BYTES_PER_CELL
         have = _free_memory(self.device)
         if need > have:
-            raise SceneError("particle_spacing",
-                             f"{total:,} particles and {self.cell_count:,} cells need {need / 2**30:.2f} GiB; "
+            raise SceneError(where,
+                             f"{total:,} particles ({fluid:,} fluid) and {self.cell_count:,} cells need "
+                             f"{need / 2**30:.2f} GiB; "
                              f"device {self.device.alias} has {have / 2**30:.2f} GiB free")
 
     def _constants(self) -> Constants:

@@ -280,7 +280,8 @@ class Simulation:
                 raise SimulationError(
                     f"step {s[STATUS_ESCAPED_STEP]}: {s[STATUS_ESCAPED_COUNT]} fluid particle(s) left the "
                     f"simulation box {_fmt(self.model.box_lo[:d])} .. {_fmt(self.model.box_hi[:d])} m "
-                    f"(first: particle {i} at {_fmt(x)} m); raise tank.headroom or set numerics.escaped = 'retire'")
+                    f"(first: particle {i}, last at {_fmt(x)} m, whose predicted position r* left it); raise "
+                    f"tank.headroom or set numerics.escaped = 'retire'")
             self.retired_count += int(s[STATUS_ESCAPED_COUNT])
             self.solver.clear_flags()
 

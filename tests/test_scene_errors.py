@@ -134,6 +134,14 @@ def test_more_particles_than_device_holds(spacing, words):
     assert "particles" in str(e.value) and words in str(e.value), str(e.value)
 
 
+def test_too_many_wall_layers_blames_the_layers():
+    d = small()
+    d["tank"]["wall_layers"] = 100000  # 2e10 walls and dummies around 300 fluid particles
+    with pytest.raises(SceneError) as e:
+        mpswarp.Simulation(scene_from_dict(d), device="cpu")
+    assert e.value.field == "tank.wall_layers / tank.dummy_layers" and "(300 fluid)" in str(e.value), str(e.value)
+
+
 def test_ball_counted_without_its_sites():
     """A ball's particle count, which the device checks read, is the count of the sites the model
     generates (the reference), and a ball far too fine is refused from it without building them."""
