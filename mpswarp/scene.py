@@ -575,6 +575,11 @@ def _validate(s: Scene) -> None:
                          f"needs {steps:.3g} steps of dt = {dt:.3g} s to reach {n.end_time:g} s, more than "
                          f"{MAX_STEPS:.0e} (c = {s.sound_speed:.4g} m/s, l0 = {l0:g} m): check physics.gravity, "
                          f"the sound speed and particle_spacing")
+    # The kernels compute in float32: rho and the pressure scale c^2 rho must keep far inside its range.
+    if not 1e-30 <= p.density <= 1e30 or s.sound_speed ** 2 * p.density > 1e30:
+        raise SceneError("physics.density", f"rho = {p.density:g} kg/m^3 with c = {s.sound_speed:.4g} m/s gives a "
+                                            f"pressure scale c^2 rho = {s.sound_speed ** 2 * p.density:.3g} Pa, "
+                                            f"outside what float32 kernels hold (rho in 1e-30..1e30, c^2 rho <= 1e30)")
     if dt * n.output_fps > 1.0:
         raise SceneError("numerics.output_fps", f"a frame (1/{n.output_fps:g} s) is shorter than one step (dt = {dt:g} s)")
     if n.end_time < dt:

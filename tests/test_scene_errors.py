@@ -274,6 +274,13 @@ def test_float_overflow_and_underflow(section, key, value, field):
     refuse(d, field, [])
 
 
+@pytest.mark.parametrize("rho", [1e-300, 1e300, 1e28])
+def test_density_beyond_float32(rho):
+    d = small()
+    d["physics"]["density"] = rho  # (1e28: c^2 rho ~ 1e30 with c = 28 m/s)
+    refuse(d, "physics.density", ["float32"])
+
+
 def test_end_time_shorter_than_a_step():
     d = small()
     d["numerics"]["end_time"] = 1e-5
