@@ -6,6 +6,8 @@ from __future__ import annotations
 import math
 import numbers
 
+import numpy as np
+
 
 def check_integer(value, name: str, minimum: int, default: str = "") -> int:
     """``value`` as an int: an integer (Python's or numpy's, not a bool) of at least ``minimum``.
@@ -16,6 +18,16 @@ def check_integer(value, name: str, minimum: int, default: str = "") -> int:
     if value < minimum:
         raise ValueError(f"{name} must be >= {minimum}{hint}, got {value!r}")
     return int(value)
+
+
+def check_flag(value, name: str) -> bool | None:
+    """A switch: True, False (Python's or numpy's) or None (the default). A string such as "no"
+    would otherwise count as on."""
+    if value is None:
+        return None
+    if not isinstance(value, (bool, np.bool_)):
+        raise TypeError(f"{name} must be True, False or None (the default), got {value!r}")
+    return bool(value)
 
 
 def check_choice(value, name: str, choices) -> str:

@@ -24,7 +24,7 @@ from .kernels.common import (
     STATUS_NAN_STEP,
 )
 from .kernels.grid import scatter_by_id
-from .checks import check_integer, check_number, check_time
+from .checks import check_flag, check_integer, check_number, check_time
 from .model import Model
 from .particles import DUMMY, FLUID, KIND_NAMES, RETIRED, WALL, Particles
 from .scene import MAX_STEPS, Scene, resolve_scene
@@ -111,6 +111,7 @@ class Simulation:
         self._current = 0
         self.step_count = 0
         self.retired_count = 0
+        use_graph = check_flag(use_graph, "use_graph")
         self.use_graph = self.device.is_cuda if use_graph is None else bool(use_graph and self.device.is_cuda)
         self._graphs = None
         self._device_fluid_x = None

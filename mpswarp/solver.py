@@ -32,7 +32,7 @@ from .kernels.passes import (
     PminData,
     PredictData,
 )
-from .checks import check_choice, check_integer
+from .checks import check_choice, check_flag, check_integer
 from .model import Model, State
 from .scene import GRIDS, SEARCHES, VELOCITY_COURANT_LIMIT
 
@@ -329,6 +329,8 @@ class Solver:
         self.search = check_choice(num.search if search is None else search, "search", SEARCHES)
         if workers is not None:
             workers = check_integer(workers, "workers", 1, default="the cores this process may use")
+        neighbor_list = check_flag(neighbor_list, "neighbor_list")
+        split_layout = check_flag(split_layout, "split_layout")
         if self.search == "cell-loop" and self.grid != "dense":
             raise ValueError("the cell loop walks the cells of the dense grid: use grid='dense'")
         source = "all-pairs" if self.search == "all-pairs" else self.grid

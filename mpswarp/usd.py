@@ -187,6 +187,8 @@ class UsdWriter:
             raise TypeError(f"source must be a mpswarp.Simulation or a StageInfo, got {type(source).__name__}")
         _check_info(info, walls=bool(walls))
         self.path = Path(path)
+        if self.path.name.lower() in _EXTENSIONS:
+            raise ValueError(f"{self.path.name}: the file needs a name before its extension (dam{self.path.name})")
         if self.path.suffix.lower() not in _EXTENSIONS:
             raise ValueError(f"{self.path.name}: USD export streams the binary crate format; name the file "
                              f".usdc or .usd (usdcat converts it to .usda text afterwards)")

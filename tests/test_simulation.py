@@ -141,6 +141,15 @@ def test_integer_arguments_are_integers_in_range(name, value, error):
         mpswarp.Simulation(tiny(), device="cpu", **{name: value})
 
 
+@pytest.mark.parametrize("name", ["neighbor_list", "split_layout", "use_graph"])
+def test_switches_are_booleans(name):
+    """A string such as "no" is truthy: it would have turned the switch on."""
+    with pytest.raises(TypeError, match=rf"^{name} must be True, False or None"):
+        mpswarp.Simulation(tiny(), device="cpu", **{name: "no"})
+    sim = mpswarp.Simulation(tiny(), device="cpu", **{name: np.False_})
+    assert sim is not None
+
+
 def test_integer_arguments_take_numpy_integers_and_none():
     sim = mpswarp.Simulation(tiny(), device="cpu", workers=np.int64(2), x_bins=np.int32(2), row_split=None)
     assert (sim.solver.workers, sim.model.x_bins, sim.model.row_split) == (2, 2, 1)

@@ -324,6 +324,8 @@ def test_rejects_what_it_cannot_stream(tmp_path):
     info = StageInfo("synthetic", 3, 0.01, fps=30.0)
     with pytest.raises(ValueError, match="usdc"):
         UsdWriter(tmp_path / "out.usda", info)
+    with pytest.raises(ValueError, match="needs a name before its extension"):
+        UsdWriter(tmp_path / ".usdc", info)  # (its suffix is empty: a dot file)
     with pytest.raises(ValueError, match="prim"):
         UsdWriter(tmp_path / "out.usdc", info, prim="mesh")
     with pytest.raises(OSError):
