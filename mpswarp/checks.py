@@ -52,11 +52,11 @@ def check_finite(value, name: str) -> float:
     return value
 
 
-def check_positive(value, name: str) -> float:
-    """A finite real number above 0 as a float."""
-    value = check_finite(value, name)
-    if not value > 0:
-        raise ValueError(f"{name} must be positive, got {value!r}")
+def check_positive(value, name: str, what: str = "number") -> float:
+    """A finite real number above 0 as a float; ``what`` it is, for the message ("rate [1/s]")."""
+    value = check_number(value, name)
+    if not (math.isfinite(value) and value > 0.0):
+        raise ValueError(f"{name} must be a positive, finite {what}, got {value!r}")
     return value
 
 

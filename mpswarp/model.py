@@ -263,8 +263,6 @@ class Model:
         nf = int(np.count_nonzero(kinds == FLUID))
         if given is not None:
             self._check_capacity(len(kinds), nf)
-        if not np.all(kinds[:nf] == FLUID):
-            raise ValueError("fluid particles must come first")
         self.particle_count = len(kinds)
         self.fluid_count = nf
         self.constants = self._constants()

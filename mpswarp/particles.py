@@ -18,17 +18,23 @@ FLUID, WALL, DUMMY, RETIRED = 0, 1, 2, 3
 KIND_NAMES = {FLUID: "fluid", WALL: "wall", DUMMY: "dummy", RETIRED: "retired"}
 
 
+def _lattice_neighbours(dimension: int, re_over_l0: float):
+    """The offsets r_ij / l0 of a perfect lattice's sites within re of an interior particle
+    (itself excluded), their lengths and weights w = re/r - 1."""
+    reach = int(math.ceil(re_over_l0))
+    axis = np.arange(-reach, reach + 1, dtype=np.float64)
+    offsets = np.stack(np.meshgrid(*([axis] * dimension), indexing="ij"), axis=-1).reshape(-1, dimension)
+    r = np.sqrt((offsets * offsets).sum(axis=1))
+    near = (r > 0.0) & (r < re_over_l0)
+    return offsets[near], r[near], re_over_l0 / r[near] - 1.0
+
+
 def lattice_constants(dimension: int, re_over_l0: float) -> tuple[float, float]:
     """n0 and lambda0 / l0^2 summed over a perfect lattice around an interior particle.
 
     n0 = sum_j w(|r_ij|), lambda0 = sum_j |r_ij|^2 w / sum_j w, with w(r) = re/r - 1 (METHOD.md).
     """
-    reach = int(math.ceil(re_over_l0))
-    axis = np.arange(-reach, reach + 1, dtype=np.float64)
-    grids = np.meshgrid(*([axis] * dimension), indexing="ij")
-    r = np.sqrt(sum(g * g for g in grids)).ravel()
-    r = r[(r > 0.0) & (r < re_over_l0)]
-    w = re_over_l0 / r - 1.0
+    _, r, w = _lattice_neighbours(dimension, re_over_l0)
     n0 = float(w.sum())
     return n0, float((r * r * w).sum() / n0)
 
@@ -39,14 +45,9 @@ def viscosity_limit(dimension: int, re_over_l0: float) -> float:
     a perfect lattice: a velocity mode of wave vector k decays per step by nu dt times
     2d / (lambda0 n0) sum_j w_j (1 - cos(k . r_j)), and an explicit step overshoots past 2; the
     largest over k (sampled on 33 points per axis of [0, pi / l0], corners included)."""
-    reach = int(math.ceil(re_over_l0))
-    axis = np.arange(-reach, reach + 1, dtype=np.float64)
-    offsets = np.stack(np.meshgrid(*([axis] * dimension), indexing="ij"), axis=-1).reshape(-1, dimension)
-    r = np.sqrt((offsets * offsets).sum(axis=1))
-    near = (r > 0.0) & (r < re_over_l0)
-    offsets, r = offsets[near], r[near]
-    w = re_over_l0 / r - 1.0
-    n0, lambda0 = lattice_constants(dimension, re_over_l0)
+    offsets, r, w = _lattice_neighbours(dimension, re_over_l0)
+    n0 = w.sum()
+    lambda0 = (r * r * w).sum() / n0
     k = np.linspace(0.0, math.pi, 33)
     waves = np.stack(np.meshgrid(*([k] * dimension), indexing="ij"), axis=-1).reshape(-1, dimension)
     symbol = ((1.0 - np.cos(waves @ offsets.T)) * w).sum(axis=1).max()
@@ -183,11 +184,15 @@ def shared_site(a, b, origin, l0: float, dim: int) -> list[float] | None:
         if lo >= hi:
             return None
         ranges.append((lo, hi))
-    if math.prod(hi - lo for lo, hi in ranges) > 10**7:  # (only boxes that overlap by far)
+    balls = [block for block in (a, b) if getattr(block, "shape", "box") == "ball"]
+    if not balls or math.prod(hi - lo for lo, hi in ranges) > 10**7:
+        # two boxes fill every site of their common range (and past 1e7 sites, a ball's
+        # bounding face far beyond any device, its first site stands for them)
         common = np.asarray([[lo for lo, _ in ranges]])
     else:
         common = _box_sites([r[0] for r in ranges], [r[1] for r in ranges], dim)
-        common = common[_in_block(a, common, origin, l0) & _in_block(b, common, origin, l0)]
+        for block in balls:
+            common = common[_in_block(block, common, origin, l0)]
     if len(common) == 0:
         return None
     return [float(v) for v in np.asarray(origin) + (common[0] + 0.5) * l0]

@@ -24,7 +24,7 @@ from .kernels.common import (
     STATUS_NAN_STEP,
 )
 from .kernels.grid import scatter_by_id
-from .checks import check_flag, check_integer, check_number, check_time
+from .checks import check_flag, check_integer, check_positive, check_time
 from .model import Model
 from .particles import DUMMY, FLUID, KIND_NAMES, RETIRED, WALL, Particles
 from .scene import MAX_STEPS, Scene, resolve_scene
@@ -227,10 +227,7 @@ class Simulation:
         if fps is None:
             fps = self.scene.numerics.output_fps
         else:
-            rate = check_number(fps, "fps")
-            if not (math.isfinite(rate) and rate > 0.0):
-                raise ValueError(f"fps must be a positive, finite rate [1/s], got {fps!r}")
-            fps = rate
+            fps = check_positive(fps, "fps", "rate [1/s]")
             if fps * self.dt > 1.0:
                 raise ValueError(f"fps: a frame (1/{fps:g} s) is shorter than one step (dt = {self.dt:g} s)")
         if self._step_at(end_time, "end_time") < self.step_count:

@@ -54,7 +54,7 @@ import numpy as np
 from pxr import Gf, Sdf, Tf, Usd, UsdGeom, Vt
 
 from . import __version__
-from .checks import check_finite, check_integer, check_positive
+from .checks import check_finite, check_integer, check_positive, check_time
 
 PRIM_KINDS = ("instancer", "points")
 ROOT_PATH = "/Simulation"
@@ -553,9 +553,7 @@ def write_usd(sim, path: str | os.PathLike, end_time: float | None = None, fps: 
     if not hasattr(sim, "frames"):
         raise TypeError(f"sim must be a mpswarp.Simulation, got {type(sim).__name__}")
     if end_time is not None:
-        end_time = check_finite(end_time, "end_time")
-        if end_time < 0:
-            raise ValueError(f"end_time must be at least 0 s, got {end_time!r}")
+        end_time = check_time(end_time, "end_time")
     if on_frame is not None and not callable(on_frame):
         raise TypeError(f"on_frame must be callable or None, got {type(on_frame).__name__} {on_frame!r}")
     with UsdWriter(path, sim, fps=fps, prim=prim, walls=walls, **writer_options) as writer:
