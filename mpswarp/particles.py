@@ -40,6 +40,45 @@ def lattice_constants(dimension: int, re_over_l0: float) -> tuple[float, float]:
 
 
 @functools.lru_cache(maxsize=None)
+def pressure_wave_limit(dimension: int, re_over_l0: float) -> float:
+    """The largest c dt / l0 at which the pressure step (seed eqs. 8-11) is stable on a perfect lattice.
+
+    Linearised about rest, a displacement wave U exp(i k . r) changes n* by i U . S(k), with
+    S = sum_j w'(r_j) e_j sin(k . r_j) (e_j = r_j / |r_j|); P = c^2 rho dn / n0 then accelerates it
+    by a = (d c^2 / n0^2) G (S . U), G = sum_j w(r_j) / r_j e_j sin(k . r_j) (both gradient forms:
+    the level term and P_min are of second order). So omega^2 = d c^2 (-S . G) / (n0 l0)^2. The step
+    evaluates P at the predicted r* = r + dt u and moves r* by dt^2 a: a wave's (r, u) maps per step
+    by [[1 - q, dt (1 - q)], [-dt omega^2, 1 - q]], q = (omega dt)^2, whose eigenvalues stay inside
+    the unit circle up to q = 4/3. Hence c dt / l0 <= (2 / sqrt 3) n0 / sqrt(d max_k (-S . G)), k
+    sampled on 33 points per axis of [0, pi / l0] and refined twice around the largest. Below
+    re = sqrt(2) l0 this is (2 / sqrt 3) sqrt((re - 1) / re) (k = pi / (2 l0) on every axis); at
+    re = 2.1 l0 it is 1.01 in 2D and 1.14 in 3D, so there c dt < l0 (METHOD.md) is the binding one.
+    """
+    offsets, r, w = _lattice_neighbours(dimension, re_over_l0)
+    directions = offsets / r[:, None]
+    slope = -re_over_l0 / (r * r)  # w'(r)
+
+    def symbol(waves):
+        s = np.sin(waves @ offsets.T)
+        return -(((s * slope) @ directions) * ((s * (w / r)) @ directions)).sum(axis=1)
+
+    def grid(centre, half, points):
+        axes = [np.clip(np.linspace(c - half, c + half, points), 0.0, math.pi) for c in centre]
+        return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, dimension)
+
+    waves = grid([0.5 * math.pi] * dimension, 0.5 * math.pi, 33)
+    step = math.pi / 32
+    for _ in range(2):
+        values = symbol(waves)
+        best = waves[int(values.argmax())]
+        waves = grid(best, step, 9)
+        step /= 4
+    peak = float(symbol(waves).max())
+    n0 = float(w.sum())
+    return 2.0 / math.sqrt(3.0) * n0 / math.sqrt(dimension * peak)
+
+
+@functools.lru_cache(maxsize=None)
 def viscosity_limit(dimension: int, re_over_l0: float) -> float:
     """The largest nu dt / l0^2 at which the explicit viscosity step (seed eqs. 6-7) is stable on
     a perfect lattice: a velocity mode of wave vector k decays per step by nu dt times

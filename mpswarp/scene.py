@@ -23,11 +23,22 @@ ESCAPE_POLICIES = ("error", "retire")
 COURANT_POLICIES = ("error", "adapt")
 FLUID_SHAPES = ("box", "ball")
 VELOCITY_COURANT_LIMIT = 0.2  # u_max dt < 0.2 l0 (METHOD.md): also the grid's margin
-SOUND_COURANT_LIMIT = 1.0  # c dt < l0
+SOUND_COURANT_LIMIT = 1.0  # c dt < l0 (lower for some re below 2.08 l0: sound_courant_limit)
 # The most steps a run may need to reach its end time: far beyond any real run (a billion steps
 # take days on a GPU), and what a scene whose time step is absurdly small (a huge gravity or sound
 # speed) would need, which would otherwise run without end.
 MAX_STEPS = 1e9
+
+
+def sound_courant_limit(dimension: int, re_over_l0: float) -> float:
+    """The largest c dt / l0 a scene may use: c dt < l0 (METHOD.md), or the lower limit at which
+    pressure waves on the lattice go unstable (:func:`mpswarp.particles.pressure_wave_limit`). That
+    one binds where re lies just beyond a shell of neighbours (r = l0, 2 l0), whose weights are
+    near zero but whose slopes w' are not: re_over_l0 below 1.935 or in [2, 2.075) in 2D, below 1.84
+    in 3D (0.25 at re = 1.05 l0, 0.70 at 1.5 l0, 0.96 at 2 l0 in 2D)."""
+    from .particles import pressure_wave_limit
+
+    return min(SOUND_COURANT_LIMIT, pressure_wave_limit(dimension, float(re_over_l0)))
 
 
 @dataclass
@@ -74,7 +85,8 @@ class Numerics:
     one step; 0.8 lets them separate over a few steps. Below 1, so a lattice is untouched. 0: the
     exact w = re / r - 1."""
     courant_sound: float = 0.4
-    """c dt / l0 used to choose dt; at most 1 [1]."""
+    """c dt / l0 used to choose dt; at most 1, less for some ``re_over_l0`` below 2.08
+    (:func:`sound_courant_limit`) [1]."""
     courant_velocity: float = 0.1
     """u_max dt / l0 used to choose dt, u_max estimated from the free-fall height; at most 0.2 [1]."""
     time_step: float | None = None
@@ -228,10 +240,21 @@ class Scene:
             limits.append(n.courant_velocity * l0 / u)
         return min(limits)
 
+    @property
+    def sound_courant_limit(self) -> float:
+        """The largest c dt / l0 this scene's ``re_over_l0`` allows (:func:`sound_courant_limit`)."""
+        return sound_courant_limit(self.dimension, self.numerics.re_over_l0)
+
     def courant_violation(self, dt: float) -> str | None:
-        """Which Courant limit (c dt < l0, u_max dt < 0.2 l0) a time step dt [s] breaks, in words; None if neither."""
+        """Which Courant limit (c dt < l0 or the lattice's lower one, u_max dt < 0.2 l0) a time step
+        dt [s] breaks, in words; None if neither."""
         l0, c, u = self.particle_spacing, self.sound_speed, self.expected_max_speed
-        if c * dt >= SOUND_COURANT_LIMIT * l0:
+        limit = self.sound_courant_limit
+        if c * dt >= limit * l0:
+            if limit < SOUND_COURANT_LIMIT:
+                return (f"dt = {dt:g} s breaks the pressure waves' stability limit at re = "
+                        f"{self.numerics.re_over_l0:g} l0: c dt / l0 = {c * dt / l0:.3g} >= {limit:.3g} "
+                        f"with c = {c:.4g} m/s (largest dt {limit * l0 / c:.3g} s)")
             return (f"dt = {dt:g} s breaks the Courant limit c dt < l0: c dt / l0 = {c * dt / l0:.3g} "
                     f"with c = {c:.4g} m/s (largest dt {l0 / c:.3g} s)")
         if u * dt >= VELOCITY_COURANT_LIMIT * l0:
@@ -477,6 +500,11 @@ def _validate(s: Scene) -> None:
     _number(n.courant_sound, "numerics.courant_sound", positive=True)
     if n.courant_sound > SOUND_COURANT_LIMIT:
         raise SceneError("numerics.courant_sound", f"breaks the Courant limit c dt < l0: {n.courant_sound} > 1")
+    limit = sound_courant_limit(s.dimension, n.re_over_l0)
+    if limit < SOUND_COURANT_LIMIT and n.courant_sound >= limit:
+        raise SceneError("numerics.courant_sound",
+                         f"{n.courant_sound} breaks the pressure waves' stability limit c dt / l0 < {limit:.3g} "
+                         f"at re_over_l0 = {n.re_over_l0:g}: lower courant_sound or raise re_over_l0")
     _number(n.courant_velocity, "numerics.courant_velocity", positive=True)
     if n.courant_velocity > VELOCITY_COURANT_LIMIT:
         raise SceneError("numerics.courant_velocity",

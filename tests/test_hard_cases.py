@@ -283,8 +283,37 @@ def test_breaking_the_courant_limit_really_diverges(device, monkeypatch):
     steps (the margin check stops it: after 262 steps on the CPU, 267 or 306 on an NVIDIA H100 with
     and without fused multiply-adds), where c dt / l0 = 0.95 ran to the end above."""
     monkeypatch.setattr(scene_module, "SOUND_COURANT_LIMIT", 100.0)
+    monkeypatch.setattr(scene_module, "sound_courant_limit", lambda dimension, re_over_l0: 100.0)
     sim = mpswarp.Simulation(load("courant_broken_2d", on_courant_violation="error"), device=device)
     assert sim.model.sound_speed * sim.dt / sim.model.l0 == pytest.approx(1.5)
     with pytest.raises(mpswarp.SimulationError):
         for _ in range(100):
             sim.step(10)
+
+
+def test_pressure_wave_limit_tracks_divergence(device, monkeypatch):
+    """At re = 1.5 l0 the lattice's pressure waves limit c dt / l0 to 0.70, below c dt < l0
+    (particles.pressure_wave_limit). With the checks lifted, the still tank stays calm for 300 steps
+    at 0.9 times that limit and diverges within 200 at 1.3 times (after 60 steps on the CPU). Between
+    the two it stays bounded: the clamp P >= 0 saturates the linear growth (max |u| 0.08 m/s at 1.1
+    times). The same ratios bracket the divergence at re = 1.05, 1.2, 2.1 and 3.1 l0."""
+    from mpswarp.particles import pressure_wave_limit
+
+    monkeypatch.setattr(scene_module, "SOUND_COURANT_LIMIT", 100.0)
+    monkeypatch.setattr(scene_module, "sound_courant_limit", lambda dimension, re_over_l0: 100.0)
+    base = mpswarp.resolve_scene("hydrostatic_2d")
+    limit = pressure_wave_limit(2, 1.5)
+    assert limit == pytest.approx(0.699, abs=1e-3)
+
+    def tank(ratio):
+        dt = ratio * limit * base.l0 / base.sound_speed
+        return mpswarp.Simulation(load("hydrostatic_2d", re_over_l0=1.5, time_step=dt, end_time=400 * dt,
+                                       output_fps=1.0 / (400 * dt)), device=device)
+
+    calm = tank(0.9)
+    calm.step(300)
+    assert np.abs(calm.fluid_velocities()).max() < 0.1
+    wild = tank(1.3)
+    with pytest.raises(mpswarp.SimulationError):
+        for _ in range(20):
+            wild.step(10)

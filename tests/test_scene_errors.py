@@ -299,6 +299,42 @@ def test_viscosity_limit_lattice_values():
     assert 0.25 < viscosity_limit(2, 2.1) < viscosity_limit(2, 3.1)
 
 
+def test_pressure_wave_limit_lattice_values():
+    """Below re = sqrt(2) l0 only the 2d nearest neighbours count (w = re/l0 - 1, w' = -re/l0^2):
+    n0 = 2d w and -S . G = 4 re (re - 1) sum_a sin^2 k_a, largest at k = pi / (2 l0) on every
+    axis, so omega l0 / c = sqrt(re / (re - 1)), and the step (stable to (omega dt)^2 = 4/3) allows
+    c dt / l0 up to (2 / sqrt 3) sqrt((re - 1) / re), whatever the dimension."""
+    from mpswarp.particles import pressure_wave_limit
+    from mpswarp.scene import sound_courant_limit
+
+    for dim, re in ((2, 1.05), (2, 1.2), (3, 1.3)):
+        exact = 2.0 / np.sqrt(3.0) * np.sqrt((re - 1.0) / re)
+        assert pressure_wave_limit(dim, re) == pytest.approx(exact, rel=1e-12)
+        assert sound_courant_limit(dim, re) == pytest.approx(exact, rel=1e-12)
+    # at the shipped re = 2.1 l0 it lies beyond c dt < l0 (METHOD.md), which then binds
+    assert 1.0 < pressure_wave_limit(2, 2.1) < pressure_wave_limit(2, 3.1)
+    assert 1.0 < pressure_wave_limit(3, 2.1)
+    assert sound_courant_limit(2, 2.1) == sound_courant_limit(3, 2.1) == 1.0
+    # just beyond the shell at 2 l0 its weights are near zero but its slopes are not
+    assert pressure_wave_limit(2, 2.01) < 1.0 < pressure_wave_limit(2, 1.99)
+
+
+def test_sound_speed_beyond_the_pressure_wave_limit():
+    """re = 1.05 l0 allows c dt / l0 < 0.252: the default courant_sound 0.4 blew up in a few steps
+    with advice to lower courant_velocity; it is now refused, and so is a time step past that limit."""
+    d = base()
+    d["numerics"]["re_over_l0"] = 1.05
+    refuse(d, "numerics.courant_sound", ["pressure waves' stability limit", "0.252", "re_over_l0 = 1.05"])
+    d["numerics"]["courant_sound"] = 0.24
+    s = scene_from_dict(d)
+    assert s.sound_speed * s.time_step / s.l0 == pytest.approx(0.24)
+    d["numerics"]["time_step"] = 0.3 * s.l0 / s.sound_speed
+    refuse(d, "numerics.time_step", ["pressure waves' stability limit at re = 1.05 l0", "c dt / l0 = 0.3",
+                                     "largest dt"])
+    d["numerics"]["on_courant_violation"] = "adapt"
+    assert scene_from_dict(d).time_step == pytest.approx(s.time_step)
+
+
 def test_viscosity_beyond_its_stability_limit():
     d = small()
     s = scene_from_dict(d)
