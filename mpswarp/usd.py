@@ -212,9 +212,15 @@ class UsdWriter:
         # A fresh name per writer: Sdf keeps open layers in a registry by path, so reusing a
         # name that another open stage holds would fail, and two runs must not share a file.
         self.temp_path = self.path.with_name(f".{self.path.name}.{os.getpid()}.{secrets.token_hex(4)}.tmp.usdc")
+        try:  # the folder's own refusal (read-only, no permission) in the system's words, not USD's
+            os.close(os.open(self.temp_path, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644))
+        except OSError as e:
+            raise type(e)(f"cannot write {self.path}: the folder {self.path.parent} refuses a new file "
+                          f"({e.strerror or e})") from None
         try:
             self._stage = Usd.Stage.CreateNew(str(self.temp_path))
         except Tf.ErrorException as e:
+            _remove(self.temp_path)
             raise OSError(f"cannot create {self.temp_path}: {_tf_message(e)}") from None
         self._layer = self._stage.GetRootLayer()
         self._define_stage()

@@ -357,6 +357,18 @@ def test_a_directory_at_the_destination_is_refused_before_the_run(tmp_path):
     assert only_entries(tmp_path) == ["out.usdc"] and not list((tmp_path / "out.usdc").iterdir())
 
 
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="needs Linux's /proc, a folder that takes no file")
+def test_a_folder_that_refuses_files_is_named_in_the_systems_words():
+    """/proc takes no new file (even from root): the writer says so before any step, naming the
+    folder and the system's reason, not USD's internal error text."""
+    info = StageInfo("synthetic", 3, 0.01, fps=30.0)
+    with pytest.raises(OSError) as caught:
+        UsdWriter("/proc/out.usdc", info)
+    text = str(caught.value)
+    assert "cannot write /proc/out.usdc: the folder /proc refuses a new file" in text, text
+    assert "pxr" not in text and "crateFile" not in text, text
+
+
 def test_cli_refuses_a_directory_at_the_usd_path_in_one_line(tmp_path, capsys):
     scene = tmp_path / "tiny.toml"
     scene.write_text(TINY_TOML)
