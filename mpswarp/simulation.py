@@ -181,6 +181,7 @@ class Simulation:
         :meth:`check` still reports whatever they recorded.
         """
         count = check_integer(count, "count", 0)
+        check = check_flag(check, "check") is not False  # None: the default
         for _ in range(count):
             self._step_once()
         if check:

@@ -150,6 +150,16 @@ def test_switches_are_booleans(name):
     assert sim is not None
 
 
+def test_step_check_is_a_boolean():
+    """step(check="no") would have run the checks (and check=0.0 skipped them): refused before any step."""
+    sim = mpswarp.Simulation(tiny(), device="cpu")
+    with pytest.raises(TypeError, match="^check must be True, False or None"):
+        sim.step(1, check="no")
+    assert sim.step_count == 0
+    sim.step(1, check=np.False_)
+    assert sim.step_count == 1
+
+
 def test_integer_arguments_take_numpy_integers_and_none():
     sim = mpswarp.Simulation(tiny(), device="cpu", workers=np.int64(2), x_bins=np.int32(2), row_split=None)
     assert (sim.solver.workers, sim.model.x_bins, sim.model.row_split) == (2, 2, 1)
