@@ -28,7 +28,6 @@ matplotlib is not installed).
 from __future__ import annotations
 
 import argparse
-import csv
 import dataclasses
 import math
 import platform
@@ -38,6 +37,9 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+import timing
+from timing import save_figure, write_table
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
@@ -313,11 +315,8 @@ def pareto(rows) -> set[int]:
 
 def write_csv(path: Path, rows, device: str) -> None:
     extra = sorted({k for r in rows for k in r if k.startswith("Z@")}, key=lambda k: float(k[2:]))
-    with open(path, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=COLUMNS + extra, extrasaction="ignore")
-        w.writeheader()
-        for r in rows:
-            w.writerow({k: _fmt_csv(r.get(k, "")) for k in COLUMNS + extra} | {"device": device})
+    timing.write_csv(path, COLUMNS + extra, [{k: _fmt_csv(r.get(k, "")) for k in COLUMNS + extra} | {"device": device}
+                                             for r in rows], extrasaction="ignore")
 
 
 def _fmt_csv(v):
@@ -421,7 +420,7 @@ def write_markdown(path: Path, rows, device: str, args, elapsed: float, png: str
             ok = "meets" if abs(r["bottom_error"]) <= GOAL_BOTTOM else "misses"
             lines.append(f"- still tank, H/l0 = {r['resolution']}, {r['label']}: bottom pressure {r['bottom_error']:+.2%} "
                          f"{ok} the goal within {GOAL_BOTTOM:.0%}; noise {r['pressure_noise']:.2%}.")
-    path.write_text("\n".join(lines) + "\n")
+    write_table(path, lines)
 
 
 def _mark(r):
@@ -496,7 +495,7 @@ def write_plot(path: Path, rows, device: str) -> bool:
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    save_figure(fig, path, dpi=120)
     plt.close(fig)
     return True
 

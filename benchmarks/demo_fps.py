@@ -32,6 +32,8 @@ import sys
 import time
 from pathlib import Path
 
+from timing import save_figure, write_csv, write_table
+
 RESULTS = Path(__file__).parent / "results"
 FIELDS = ["device", "gl_renderer", "positions", "scene", "particles", "fluid", "mode", "frames",
           "median_frame_ms", "fps", "steps_per_frame", "real_time_factor", "draw_fps_ratio"]
@@ -136,11 +138,7 @@ def write_results(rows: list[dict], devices: set[str]) -> None:
         with path.open() as f:
             kept = [r for r in csv.DictReader(f) if r["device"] not in devices]
     table = kept + rows
-    with path.open("w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=FIELDS)
-        w.writeheader()
-        for r in table:
-            w.writerow({k: (f"{v:.4g}" if isinstance(v, float) else v) for k, v in r.items()})
+    write_csv(path, FIELDS, [{k: (f"{v:.4g}" if isinstance(v, float) else v) for k, v in r.items()} for r in table])
     lines = [
         "# Demo loop FPS (simulation plus drawing), headless",
         "",
@@ -165,7 +163,7 @@ def write_results(rows: list[dict], devices: set[str]) -> None:
                      f"{int(r['particles']):,} | {int(r['fluid']):,} | {r['mode']} | {r['frames']} | "
                      f"{num('median_frame_ms', '.1f')} | {num('fps', '.2f')} | {num('steps_per_frame', 'g')} | "
                      f"{num('real_time_factor', '.3g')} | {num('draw_fps_ratio', '.2f')} |")
-    (RESULTS / "demo_fps.md").write_text("\n".join(lines) + "\n")
+    write_table(RESULTS / "demo_fps.md", lines)
     plot(table)
 
 
@@ -192,7 +190,7 @@ def plot(table: list[dict]) -> None:
     ax.set_title("mpswarp demo loop, headless 1024 x 768")
     ax.legend(fontsize=6)
     fig.tight_layout()
-    fig.savefig(RESULTS / "demo_fps.png", dpi=120)
+    save_figure(fig, RESULTS / "demo_fps.png", dpi=120)
 
 
 def main(argv=None) -> int:

@@ -19,16 +19,16 @@ step against particle count, one line per variant) where matplotlib is installed
 from __future__ import annotations
 
 import argparse
-import csv
 import dataclasses
 import json
 import math
-import os
 import resource
 import statistics
 import subprocess
 import sys
 from pathlib import Path
+
+from timing import save_figure, write_csv, write_table
 
 RESULTS = Path(__file__).parent / "results"
 # "cubes": the dense grid read as the seed reads it, every particle of the 3^d cubes, by every pass
@@ -173,11 +173,7 @@ def write(rows, tag, plot=True):
     if not rows:
         return
     csv_path = RESULTS / f"search_{tag}.csv"
-    with open(csv_path.with_suffix(".tmp"), "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=list(rows[0]))
-        w.writeheader()
-        w.writerows(rows)
-    os.replace(csv_path.with_suffix(".tmp"), csv_path)
+    write_csv(csv_path, list(rows[0]), rows)
     rounds = max(r["rounds"] for r in rows)
     spread = rounds > 1
     lines = [f"# Neighbour search: {rows[0]['device_name']} ({rows[0]['device']}), Warp {rows[0]['warp']}", "",
@@ -194,9 +190,7 @@ def write(rows, tag, plot=True):
                      f"{r['ms_per_step']:.3f} | {rng}{r['fluid_steps_per_s']:.3g} | {r['time_to_fixed_s']:.2f} | "
                      f"{r['device_peak_MiB']:.1f} | {r['host_peak_MiB']:.0f} |")
     md_path = RESULTS / f"search_{tag}.md"
-    md_tmp = md_path.with_name(md_path.name + ".tmp")
-    md_tmp.write_text("\n".join(lines) + "\n")
-    os.replace(md_tmp, md_path)
+    write_table(md_path, lines)
     if not plot:
         return
     try:
@@ -223,7 +217,7 @@ def write(rows, tag, plot=True):
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(RESULTS / f"search_{tag}.png", dpi=110)
+    save_figure(fig, RESULTS / f"search_{tag}.png", dpi=110)
 
 
 if __name__ == "__main__":

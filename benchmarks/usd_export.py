@@ -23,7 +23,6 @@ Writes benchmarks/results/usd_export.md and usd_export.csv.
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import os
 import platform
@@ -37,6 +36,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+from timing import write_csv, write_table
 
 RESULTS = Path(__file__).parent / "results"
 
@@ -278,10 +279,7 @@ def main() -> int:
 
 def write_results(rows: list[dict], device: str, usd_version: str, repeats: int) -> None:
     RESULTS.mkdir(exist_ok=True)
-    with open(RESULTS / "usd_export.csv", "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(rows[0]))
-        writer.writeheader()
-        writer.writerows(rows)
+    write_csv(RESULTS / "usd_export.csv", list(rows[0]), rows)
     rss = {(r["case"], r["frames"]): float(r["value"]) for r in rows if r["metric"] == "peak RSS"}
     lines = [
         "# USD export: size, write time, memory",
@@ -307,7 +305,7 @@ def write_results(rows: list[dict], device: str, usd_version: str, repeats: int)
         points.sort()
         first, last = points[1] if len(points) > 2 else points[0], points[-1]
         lines.append(f"Peak RSS, {case}: {last[1] - first[1]:+.1f} MiB from {first[0]} to {last[0]} frames.")
-    (RESULTS / "usd_export.md").write_text("\n".join(lines) + "\n")
+    write_table(RESULTS / "usd_export.md", lines)
 
 
 if __name__ == "__main__":
