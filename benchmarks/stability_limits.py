@@ -1,0 +1,142 @@
+"""The lattice's stability limits against runs: where the explicit step really diverges.
+
+Scenes are refused past two limits computed on a perfect lattice (``mpswarp.particles``):
+``pressure_wave_limit`` on c dt / l0 (the pressure step, seed eqs. 8-11, where it is lower than
+c dt < l0) and ``viscosity_limit`` on nu dt / l0^2 (the explicit viscosity step, seed eq. 7). This
+lifts both checks and runs the still tanks (``hydrostatic_2d``, ``hydrostatic_3d``) at multiples of
+each limit for several re / l0, and reports how each run ended: the largest fluid speed at a third,
+two thirds and the end of its steps, or the step after which the device checks stopped it (the
+margin check: a particle moved further than 0.2 l0 in one step, or a NaN).
+
+A limit is a linear one: past it some lattice wave grows every step, but where that wave's
+pressure would go negative the clamp P >= 0 holds it, so runs just past the limit stay bounded
+and diverge somewhat further out. What the table shows is that the point of divergence moves with
+the limit, whatever re is.
+
+    python3 benchmarks/stability_limits.py [--device cpu] [--quick]
+
+Writes benchmarks/results/stability_limits_<device>.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import warp as wp
+
+import mpswarp
+import mpswarp.particles as particles_module
+import mpswarp.scene as scene_module
+from accuracy import device_name
+from timing import write_table
+
+RESULTS = Path(__file__).parent / "results"
+SOUND_CASES = {"hydrostatic_2d": [1.05, 1.2, 1.5, 2.1, 3.1], "hydrostatic_3d": [1.5, 2.1]}
+SOUND_RATIOS = [0.9, 1.1, 1.3, 1.5]
+VISCOSITY_RATIOS = [0.97, 1.03, 1.2]
+CHUNK = 20  # steps between reads of the fluid speed
+
+
+@contextlib.contextmanager
+def checks_lifted():
+    """Scenes past either lattice limit (and past c dt < l0) are built as asked."""
+    saved = (scene_module.SOUND_COURANT_LIMIT, scene_module.sound_courant_limit, particles_module.viscosity_limit)
+    scene_module.SOUND_COURANT_LIMIT = 1e9
+    scene_module.sound_courant_limit = lambda dimension, re_over_l0: 1e9
+    particles_module.viscosity_limit = lambda dimension, re_over_l0: 1e9
+    try:
+        yield
+    finally:
+        scene_module.SOUND_COURANT_LIMIT, scene_module.sound_courant_limit, particles_module.viscosity_limit = saved
+
+
+def run(scene, device, steps: int) -> str:
+    """How the run ended: max fluid speed at 1/3, 2/3 and the end, or where the checks stopped it."""
+    sim = mpswarp.Simulation(scene, device=device)
+    speeds = []
+    try:
+        while sim.step_count < steps:
+            sim.step(CHUNK)
+            speeds.append(float(np.abs(sim.fluid_velocities()).max()))
+    except mpswarp.SimulationError:
+        return f"diverged: stopped within steps {sim.step_count - CHUNK + 1}-{sim.step_count}"
+    thirds = [speeds[max(0, len(speeds) * k // 3 - 1)] for k in (1, 2, 3)]
+    return "bounded: max \\|u\\| " + " / ".join(f"{u:.2g}" for u in thirds) + " m/s"
+
+
+def with_numerics(scene, physics=None, **numerics):
+    physics = dataclasses.replace(scene.physics, **(physics or {}))
+    return dataclasses.replace(scene, physics=physics, numerics=dataclasses.replace(scene.numerics, **numerics)).validate()
+
+
+def sound_rows(device, steps: int, cases) -> list[str]:
+    lines = ["## c dt / l0 against `pressure_wave_limit`", "",
+             f"Each scene as shipped (artificial viscosity 0.01) with re and dt changed, {steps} steps.", "",
+             "| scene | re / l0 | limit (c dt / l0) | ratio to the limit | c dt / l0 | run |",
+             "|---|---:|---:|---:|---:|---|"]
+    for name, res in cases.items():
+        base = mpswarp.resolve_scene(name)
+        for re in res:
+            limit = particles_module.pressure_wave_limit(base.dimension, re)
+            for ratio in SOUND_RATIOS:
+                dt = ratio * limit * base.l0 / base.sound_speed
+                u_step = base.expected_max_speed * dt / base.l0
+                if u_step >= scene_module.VELOCITY_COURANT_LIMIT:  # the grid's margin: not a check to lift
+                    outcome = f"not run: u_max dt / l0 = {u_step:.2f} breaks u_max dt < 0.2 l0"
+                else:
+                    with checks_lifted():
+                        scene = with_numerics(base, re_over_l0=re, time_step=dt, end_time=(steps + CHUNK) * dt,
+                                              output_fps=1.0 / ((steps + CHUNK) * dt))
+                        outcome = run(scene, device, steps)
+                lines.append(f"| {name} | {re:g} | {limit:.3f} | {ratio:g} | {ratio * limit:.3f} | {outcome} |")
+                print(lines[-1], flush=True)
+    return lines
+
+
+def viscosity_rows(device, steps: int) -> list[str]:
+    base = mpswarp.resolve_scene("hydrostatic_2d")
+    dt, l0 = base.time_step, base.l0
+    limit = particles_module.viscosity_limit(2, base.numerics.re_over_l0)
+    lines = ["", "## nu dt / l0^2 against `viscosity_limit`", "",
+             f"hydrostatic_2d as shipped (re = {base.numerics.re_over_l0:g} l0, c dt / l0 = "
+             f"{base.sound_speed * dt / l0:.2g}, no artificial viscosity), the kinematic viscosity set to the "
+             f"ratio times the limit, {steps} steps.", "",
+             "| limit (nu dt / l0^2) | ratio to the limit | nu [m^2/s] | run |", "|---:|---:|---:|---|"]
+    for ratio in VISCOSITY_RATIOS:
+        nu = ratio * limit * l0 * l0 / dt
+        with checks_lifted():
+            scene = with_numerics(base, physics=dict(kinematic_viscosity=nu, artificial_viscosity=0.0),
+                                  end_time=(steps + CHUNK) * dt, output_fps=1.0 / ((steps + CHUNK) * dt))
+            outcome = run(scene, device, steps)
+        lines.append(f"| {limit:.4f} | {ratio:g} | {nu:.3g} | {outcome} |")
+        print(lines[-1], flush=True)
+    return lines
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--device", default="cpu")
+    ap.add_argument("--steps", type=int, default=600, help="steps per run (default 600)")
+    ap.add_argument("--quick", action="store_true", help="2D only, 300 steps")
+    args = ap.parse_args(argv)
+    wp.config.log_level = wp.LOG_WARNING
+    dev = wp.get_device(args.device)
+    steps = 300 if args.quick else args.steps
+    cases = {"hydrostatic_2d": SOUND_CASES["hydrostatic_2d"]} if args.quick else SOUND_CASES
+    lines = ["# Stability limits of the lattice against runs", "",
+             f"`python3 benchmarks/stability_limits.py --device {args.device}"
+             f"{' --quick' if args.quick else f' --steps {steps}'}` on {device_name(dev)}, Warp {wp.__version__}. "
+             "Both scene checks lifted; a run is stopped by the device checks (a particle moving more than "
+             "0.2 l0 in a step, or a NaN).", ""]
+    lines += sound_rows(dev, steps, cases)
+    lines += viscosity_rows(dev, steps)
+    write_table(RESULTS / f"stability_limits_{dev.alias.replace(':', '')}.md", lines)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
