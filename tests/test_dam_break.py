@@ -1,4 +1,4 @@
-"""2D dam break against Martin & Moyce (1952), and agreement of grids, loops and devices."""
+"""2D and 3D dam breaks against Martin & Moyce (1952), and agreement of grids, loops and devices."""
 
 import csv
 import math
@@ -9,6 +9,7 @@ import pytest
 
 import mpswarp
 from conftest import small_scene
+from mpswarp import validation
 
 A = 0.146  # column width [m], dam_break_2d
 DATA = Path(__file__).parent / "data" / "martin_moyce_1952.csv"
@@ -38,6 +39,23 @@ def test_surge_front_against_martin_moyce(device):
         sim.advance_to(t_star / t_scale)
         z, ref = surge_front(sim), np.interp(t_star, t_exp, z_exp)
         assert abs(z - ref) / ref < 0.15, (t_star, z, ref)
+    assert sim.retired_count == 0
+
+
+def test_surge_front_3d_against_martin_moyce(device):
+    """dam_break_3d (a = 0.25 m, a 2a-high column across the whole 0.2 m width of the tank) at
+    l0 = 0.02 m, a / l0 = 12.5: Z/a within 15 % of the same series for 0.85 <= T* <= 2.5 (11 % at
+    most on the CPU, the front lagging late at this coarse spacing). The 2D test cannot catch what
+    only the third axis does: gravity along -y of three, the stencil across z, the 3D n0."""
+    a = 0.25
+    scene = mpswarp.resolve_scene("dam_break_3d")
+    assert scene.fluid[0].max[0] - scene.fluid[0].min[0] == a and scene.fluid_height == 2 * a
+    sim = mpswarp.Simulation(small_scene("dam_break_3d", particle_spacing=0.02), device=device)
+    t_star = np.arange(0.85, 2.51, 0.15)
+    z = validation.surge_front_history(sim, t_star, a)
+    t_exp, z_exp = np.array(martin_moyce("a225")).T
+    ref = np.interp(t_star, t_exp, z_exp)
+    assert np.all(np.abs(z - ref) / ref < 0.15), np.round((z - ref) / ref, 3)
     assert sim.retired_count == 0
 
 
