@@ -70,3 +70,24 @@ def test_hydrostatic_pressure(form, device):
     # (validation.gradient_split: the pressure field's slope plus the form's level term).
     split = validation.hydrostatic_gradient_split(sim)
     assert split.difference + split.level == pytest.approx(-RHO * G, rel=SPLIT_BALANCE[form])
+
+
+def test_hydrostatic_pressure_3d(device):
+    """A 0.1 m cube of still water in 3D (l0 = 0.01 m, H / l0 = 10), sampled every 0.02 s and
+    averaged from 0.4 to 0.8 s (validation.hydrostatic_history: the fit keeps re off all four side
+    walls): the floor pressure within 6 % of rho g H and the profile's slope within 6 % of rho g
+    (-3.5 % and -4.2 % on the CPU), noise under 3 % of rho g H, the surface level still, and the
+    brute-force gradient sum over the settled state carrying the weight within 1 % (0.5 %)."""
+    h = 0.1
+    s = small_scene("hydrostatic_3d", particle_spacing=0.01, tank={"max": [0.1, h + 0.05, 0.1], "headroom": 0.05},
+                    fluid=[mpswarp.FluidBlock(min=[0.0, 0.0, 0.0], max=[0.1, h, 0.1])],
+                    physics={"kinematic_viscosity": NU})
+    sim = mpswarp.Simulation(s, device=device)
+    history = validation.hydrostatic_history(sim, 0.8, 0.02)
+    e = validation.hydrostatic_errors(history, h, RHO, G, settle_time=0.4)
+    assert abs(e.bottom) < 0.06 and abs(e.slope) < 0.06, e
+    assert e.noise < 0.03 and e.level_drift < 0.05 * 0.01 / h and e.speed_rms < 0.01, e
+    x = sim.fluid_positions()
+    assert np.all((x > 0.0) & (x < [0.1, h + 0.05, 0.1]))
+    split = validation.hydrostatic_gradient_split(sim)
+    assert split.difference + split.level == pytest.approx(-RHO * G, rel=0.01)
