@@ -35,7 +35,9 @@ from accuracy import device_name
 from timing import write_table
 
 RESULTS = Path(__file__).parent / "results"
-SOUND_CASES = {"hydrostatic_2d": [1.05, 1.2, 1.5, 2.1, 3.1], "hydrostatic_3d": [1.5, 2.1]}
+# (scene, gradient form, re / l0 values): the limit is the same for both forms (P_min is of second order)
+SOUND_CASES = [("hydrostatic_2d", "symmetric", [1.05, 1.2, 1.5, 2.1, 3.1]), ("hydrostatic_2d", "pmin", [1.5, 2.1]),
+               ("hydrostatic_3d", "symmetric", [1.5, 2.1])]
 SOUND_RATIOS = [0.9, 1.1, 1.3, 1.5]
 VISCOSITY_RATIOS = [0.97, 1.03, 1.2]
 CHUNK = 20  # steps between reads of the fluid speed
@@ -76,9 +78,9 @@ def with_numerics(scene, physics=None, **numerics):
 def sound_rows(device, steps: int, cases) -> list[str]:
     lines = ["## c dt / l0 against `pressure_wave_limit`", "",
              f"Each scene as shipped (artificial viscosity 0.01) with re and dt changed, {steps} steps.", "",
-             "| scene | re / l0 | limit (c dt / l0) | ratio to the limit | c dt / l0 | run |",
-             "|---|---:|---:|---:|---:|---|"]
-    for name, res in cases.items():
+             "| scene | gradient | re / l0 | limit (c dt / l0) | ratio to the limit | c dt / l0 | run |",
+             "|---|---|---:|---:|---:|---:|---|"]
+    for name, form, res in cases:
         base = mpswarp.resolve_scene(name)
         for re in res:
             limit = particles_module.pressure_wave_limit(base.dimension, re)
@@ -89,10 +91,11 @@ def sound_rows(device, steps: int, cases) -> list[str]:
                     outcome = f"not run: u_max dt / l0 = {u_step:.2f} breaks u_max dt < 0.2 l0"
                 else:
                     with checks_lifted():
-                        scene = with_numerics(base, re_over_l0=re, time_step=dt, end_time=(steps + CHUNK) * dt,
+                        scene = with_numerics(base, physics=dict(pressure_gradient=form), re_over_l0=re,
+                                              time_step=dt, end_time=(steps + CHUNK) * dt,
                                               output_fps=1.0 / ((steps + CHUNK) * dt))
                         outcome = run(scene, device, steps)
-                lines.append(f"| {name} | {re:g} | {limit:.3f} | {ratio:g} | {ratio * limit:.3f} | {outcome} |")
+                lines.append(f"| {name} | {form} | {re:g} | {limit:.3f} | {ratio:g} | {ratio * limit:.3f} | {outcome} |")
                 print(lines[-1], flush=True)
     return lines
 
@@ -126,7 +129,7 @@ def main(argv=None) -> int:
     wp.config.log_level = wp.LOG_WARNING
     dev = wp.get_device(args.device)
     steps = 300 if args.quick else args.steps
-    cases = {"hydrostatic_2d": SOUND_CASES["hydrostatic_2d"]} if args.quick else SOUND_CASES
+    cases = [c for c in SOUND_CASES if c[0] == "hydrostatic_2d"] if args.quick else SOUND_CASES
     lines = ["# Stability limits of the lattice against runs", "",
              f"`python3 benchmarks/stability_limits.py --device {args.device}"
              f"{' --quick' if args.quick else f' --steps {steps}'}` on {device_name(dev)}, Warp {wp.__version__}. "
