@@ -41,6 +41,7 @@ SOUND_CASES = [("hydrostatic_2d", "symmetric", [1.05, 1.2, 1.5, 2.1, 3.1]), ("hy
 SOUND_RATIOS = [0.9, 1.1, 1.3, 1.5]
 VISCOSITY_RATIOS = [0.97, 1.03, 1.2]
 CHUNK = 20  # steps between reads of the fluid speed
+LIMIT_TABLE_RE = [1.05, 1.1, 1.2, 1.5, 1.8, 1.9, 2.0, 2.05, 2.1, 2.4, 3.1, 4.0]
 
 
 @contextlib.contextmanager
@@ -73,6 +74,20 @@ def run(scene, device, steps: int) -> str:
 def with_numerics(scene, physics=None, **numerics):
     physics = dataclasses.replace(scene.physics, **(physics or {}))
     return dataclasses.replace(scene, physics=physics, numerics=dataclasses.replace(scene.numerics, **numerics)).validate()
+
+
+def limit_rows() -> list[str]:
+    """The two limits themselves against re / l0, with c dt < l0 beside them."""
+    lines = ["## The limits", "",
+             "The largest c dt / l0 (`pressure_wave_limit`; a scene may use the smaller of it and c dt < l0) "
+             "and nu dt / l0^2 (`viscosity_limit`) on a perfect lattice.", "",
+             "| re / l0 | c dt / l0, 2D | c dt / l0, 3D | nu dt / l0^2, 2D | nu dt / l0^2, 3D |",
+             "|---:|---:|---:|---:|---:|"]
+    for re in LIMIT_TABLE_RE:
+        lines.append(f"| {re:g} | {particles_module.pressure_wave_limit(2, re):.3f} | "
+                     f"{particles_module.pressure_wave_limit(3, re):.3f} | {particles_module.viscosity_limit(2, re):.4f} | "
+                     f"{particles_module.viscosity_limit(3, re):.4f} |")
+    return lines + [""]
 
 
 def sound_rows(device, steps: int, cases) -> list[str]:
@@ -135,6 +150,7 @@ def main(argv=None) -> int:
              f"{' --quick' if args.quick else f' --steps {steps}'}` on {device_name(dev)}, Warp {wp.__version__}. "
              "Both scene checks lifted; a run is stopped by the device checks (a particle moving more than "
              "0.2 l0 in a step, or a NaN).", ""]
+    lines += limit_rows()
     lines += sound_rows(dev, steps, cases)
     lines += viscosity_rows(dev, steps)
     write_table(RESULTS / f"stability_limits_{dev.alias.replace(':', '')}.md", lines)

@@ -34,8 +34,8 @@ def sound_courant_limit(dimension: int, re_over_l0: float) -> float:
     """The largest c dt / l0 a scene may use: c dt < l0 (METHOD.md), or the lower limit at which
     pressure waves on the lattice go unstable (:func:`mpswarp.particles.pressure_wave_limit`). That
     one binds where re lies just beyond a shell of neighbours (r = l0, 2 l0), whose weights are
-    near zero but whose slopes w' are not: re_over_l0 below 1.935 or in [2, 2.075) in 2D, below 1.84
-    in 3D (0.25 at re = 1.05 l0, 0.70 at 1.5 l0, 0.96 at 2 l0 in 2D)."""
+    near zero but whose slopes w' are not: re_over_l0 below 1.93 or in (2, 2.075) in 2D, below 1.84
+    in 3D (0.25 at re = 1.05 l0, 0.70 at 1.5 l0, 0.96 just beyond 2 l0 in 2D)."""
     from .particles import pressure_wave_limit
 
     return min(SOUND_COURANT_LIMIT, pressure_wave_limit(dimension, float(re_over_l0)))
