@@ -47,14 +47,14 @@ LIMIT_TABLE_RE = [1.05, 1.1, 1.2, 1.5, 1.8, 1.9, 2.0, 2.05, 2.1, 2.4, 3.1, 4.0]
 @contextlib.contextmanager
 def checks_lifted():
     """Scenes past either lattice limit (and past c dt < l0) are built as asked."""
-    saved = (scene_module.SOUND_COURANT_LIMIT, scene_module.sound_courant_limit, particles_module.viscosity_limit)
+    saved = (scene_module.SOUND_COURANT_LIMIT, scene_module.sound_courant_limit, scene_module.viscosity_limit)
     scene_module.SOUND_COURANT_LIMIT = 1e9
     scene_module.sound_courant_limit = lambda dimension, re_over_l0: 1e9
-    particles_module.viscosity_limit = lambda dimension, re_over_l0: 1e9
+    scene_module.viscosity_limit = lambda dimension, re_over_l0: 1e9
     try:
         yield
     finally:
-        scene_module.SOUND_COURANT_LIMIT, scene_module.sound_courant_limit, particles_module.viscosity_limit = saved
+        scene_module.SOUND_COURANT_LIMIT, scene_module.sound_courant_limit, scene_module.viscosity_limit = saved
 
 
 def run(scene, device, steps: int) -> str:

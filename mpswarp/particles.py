@@ -9,10 +9,12 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from .scene import Scene
+if TYPE_CHECKING:  # (annotations only: the scene module reads the lattice's limits from here)
+    from .scene import Scene
 
 FLUID, WALL, DUMMY, RETIRED = 0, 1, 2, 3
 KIND_NAMES = {FLUID: "fluid", WALL: "wall", DUMMY: "dummy", RETIRED: "retired"}
@@ -39,6 +41,12 @@ def lattice_constants(dimension: int, re_over_l0: float) -> tuple[float, float]:
     return n0, float((r * r * w).sum() / n0)
 
 
+def _wave_grid(dimension: int, centre, half: float, points: int) -> np.ndarray:
+    """Wave vectors k l0 on a grid of ``points`` per axis over centre +- half, kept within [0, pi]."""
+    axes = [np.clip(np.linspace(c - half, c + half, points), 0.0, math.pi) for c in centre]
+    return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, dimension)
+
+
 @functools.lru_cache(maxsize=None)
 def pressure_wave_limit(dimension: int, re_over_l0: float) -> float:
     """The largest c dt / l0 at which the pressure step (seed eqs. 8-11) is stable on a perfect lattice.
@@ -62,16 +70,12 @@ def pressure_wave_limit(dimension: int, re_over_l0: float) -> float:
         s = np.sin(waves @ offsets.T)
         return -(((s * slope) @ directions) * ((s * (w / r)) @ directions)).sum(axis=1)
 
-    def grid(centre, half, points):
-        axes = [np.clip(np.linspace(c - half, c + half, points), 0.0, math.pi) for c in centre]
-        return np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, dimension)
-
-    waves = grid([0.5 * math.pi] * dimension, 0.5 * math.pi, 33)
+    waves = _wave_grid(dimension, [0.5 * math.pi] * dimension, 0.5 * math.pi, 33)
     step = math.pi / 32
     for _ in range(2):
         values = symbol(waves)
         best = waves[int(values.argmax())]
-        waves = grid(best, step, 9)
+        waves = _wave_grid(dimension, best, step, 9)
         step /= 4
     peak = float(symbol(waves).max())
     n0 = float(w.sum())
@@ -87,8 +91,7 @@ def viscosity_limit(dimension: int, re_over_l0: float) -> float:
     offsets, r, w = _lattice_neighbours(dimension, re_over_l0)
     n0 = w.sum()
     lambda0 = (r * r * w).sum() / n0
-    k = np.linspace(0.0, math.pi, 33)
-    waves = np.stack(np.meshgrid(*([k] * dimension), indexing="ij"), axis=-1).reshape(-1, dimension)
+    waves = _wave_grid(dimension, [0.5 * math.pi] * dimension, 0.5 * math.pi, 33)  # [0, pi], corners included
     symbol = ((1.0 - np.cos(waves @ offsets.T)) * w).sum(axis=1).max()
     return float(2.0 / (2 * dimension / (lambda0 * n0) * symbol))
 
@@ -124,6 +127,16 @@ def _shell_count(inner: list[int], layers: int, dim: int) -> int:
     return outer - math.prod(inner)
 
 
+def _box_shape(block, origin, l0: float, dim: int) -> list[int]:
+    """Lattice sites a box (fluid block or obstacle) spans along each axis."""
+    return [max(0, hi - lo) for lo, hi in (_site_range(block.min[a], block.max[a], origin[a], l0) for a in range(dim))]
+
+
+def box_site_count(block, origin, l0: float, dim: int) -> int:
+    """Lattice sites a box (fluid block or obstacle) spans."""
+    return math.prod(_box_shape(block, origin, l0, dim))
+
+
 def count_particles(scene: Scene) -> ParticleCounts:
     """Particle counts of a scene, computed without generating the particles."""
     d, l0 = scene.dimension, scene.l0
@@ -133,16 +146,14 @@ def count_particles(scene: Scene) -> ParticleCounts:
         if b.shape == "ball":
             fluid += _ball_site_count(b, origin, l0, d)
             continue
-        fluid += math.prod(max(0, hi - lo) for lo, hi in
-                           (_site_range(b.min[a], b.max[a], origin[a], l0) for a in range(d)))
+        fluid += box_site_count(b, origin, l0, d)
     inner = _tank_shape(scene)
     walls = scene.tank.wall_layers
     layers = walls + scene.dummy_layers
     wall = _shell_count(inner, walls, d)
     dummy = _shell_count(inner, layers, d) - wall
     for o in scene.obstacle:
-        shape = [max(0, hi - lo) for lo, hi in
-                 (_site_range(o.min[a], o.max[a], origin[a], l0) for a in range(d))]
+        shape = _box_shape(o, origin, l0, d)
         total = math.prod(shape)
         core_w = math.prod(max(0, s - 2 * walls) for s in shape)
         core_d = math.prod(max(0, s - 2 * layers) for s in shape)

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from .errors import SceneError
+from .particles import box_site_count, pressure_wave_limit, shared_site, viscosity_limit
 
 GRADIENT_FORMS = ("symmetric", "pmin")
 GRIDS = ("dense", "hash")
@@ -36,8 +37,6 @@ def sound_courant_limit(dimension: int, re_over_l0: float) -> float:
     one binds where re lies just beyond a shell of neighbours (r = l0, 2 l0), whose weights are
     near zero but whose slopes w' are not: re_over_l0 below 1.93 or in (2, 2.075) in 2D, below 1.84
     in 3D (0.25 at re = 1.05 l0, 0.70 at 1.5 l0, 0.96 just beyond 2 l0 in 2D)."""
-    from .particles import pressure_wave_limit
-
     return min(SOUND_COURANT_LIMIT, pressure_wave_limit(dimension, float(re_over_l0)))
 
 
@@ -320,6 +319,8 @@ def _build(cls, data: Any, where: str):
 def scene_from_dict(data: dict, source: str = "scene") -> Scene:
     """Build a :class:`Scene` from the tables of a scene file and validate it."""
     _build(Scene, data, "")
+    if data.get("dimension") == 3:
+        data = {"physics": {}, **data}  # no [physics] table: defaults, with gravity in its 3D form below
     kwargs: dict[str, Any] = {}
     for key, value in data.items():
         if key in _SECTIONS:
@@ -344,8 +345,6 @@ def scene_from_dict(data: dict, source: str = "scene") -> Scene:
             kwargs[key] = items
         else:
             kwargs[key] = value
-    if "physics" not in kwargs and data.get("dimension") == 3:
-        kwargs["physics"] = Physics(gravity=[0.0, -9.8, 0.0])
     kwargs.setdefault("name", Path(source).stem)
     return Scene(**kwargs).validate()
 
@@ -433,19 +432,9 @@ def _box(lo, hi, where: str, dim: int):
     return lo, hi
 
 
-def count_sites(block, origin, l0: float, dim: int) -> int:
-    """Lattice sites a box (fluid block or obstacle) spans."""
-    from .particles import _site_range
-
-    return math.prod(max(0, hi - lo) for lo, hi in
-                     (_site_range(block.min[a], block.max[a], origin[a], l0) for a in range(dim)))
-
-
 def _refuse_shared_site(s: Scene, a, b, where: str, other: str) -> None:
     """Blocks that touch where a face lies on a site centre would both fill those sites: two
     particles on one spot (or fluid on a wall's), which nothing would part."""
-    from .particles import shared_site
-
     x = shared_site(a, b, s.tank.min, s.particle_spacing, s.dimension)
     if x is not None:
         raise SceneError(where, f"shares lattice sites with {other}, e.g. ({', '.join(f'{v:.6g}' for v in x)}) m "
@@ -557,7 +546,7 @@ def _validate(s: Scene) -> None:
         for a in range(d):
             if lo[a] < tlo[a] - eps or hi[a] > thi[a] + eps:
                 raise SceneError(where, f"obstacle outside the tank along {'xyz'[a]}")
-        if count_sites(o, t.min, l0, d) == 0:
+        if box_site_count(o, t.min, l0, d) == 0:
             raise SceneError(where, f"holds no lattice site: an obstacle must span at least one spacing "
                                     f"(l0 = {l0:g} m) along each axis")
         for f, fb in enumerate(boxes):
@@ -613,8 +602,6 @@ def _validate(s: Scene) -> None:
     if n.end_time < dt:
         raise SceneError("numerics.end_time", f"{n.end_time:g} s is shorter than one step (dt = {dt:g} s)")
     # The viscosity pass is explicit: nu <lap u> dt must not overshoot (particles.viscosity_limit).
-    from .particles import viscosity_limit
-
     nu = s.effective_viscosity
     limit = viscosity_limit(d, float(n.re_over_l0))
     if nu * dt / (l0 * l0) >= limit:
