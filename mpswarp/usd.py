@@ -54,7 +54,7 @@ import numpy as np
 from pxr import Gf, Sdf, Tf, Usd, UsdGeom, Vt
 
 from . import __version__
-from .checks import check_finite, check_integer, check_positive, check_time
+from .checks import check_choice, check_finite, check_integer, check_positive, check_time
 
 PRIM_KINDS = ("instancer", "points")
 ROOT_PATH = "/Simulation"
@@ -173,8 +173,7 @@ class UsdWriter:
         path = _file_name("path", path)
         if fps is not None:
             fps = check_positive(fps, "fps")
-        if not isinstance(prim, str) or prim not in PRIM_KINDS:
-            raise ValueError(f"prim must be one of {', '.join(PRIM_KINDS)}; got {prim!r}")
+        check_choice(prim, "prim", PRIM_KINDS)
         if not isinstance(walls, (bool, np.bool_)):
             raise TypeError(f"walls must be True or False, got {walls!r}")
         save_every = check_integer(save_every, "save_every", 1)
