@@ -42,6 +42,21 @@ RESULTS = Path(__file__).parent / "results"
 SPLIT_EVERY = 10  # samples (0.2 s): 11 splits from 2 to 4 s, seconds each at 45k particles
 
 
+def run_still_tank(dev, scene, settle: float, end: float):
+    """One still tank run to ``end`` s: (the simulation, its errors after ``settle`` s against
+    rho g H, wall seconds of the stepping and metric reads but the gradient splits)."""
+    sim = mpswarp.Simulation(scene, device=dev)
+    sim.step(2)  # compile and, on CUDA, capture before the clock starts
+    wp.synchronize_device(sim.device)
+    t0 = time.perf_counter()
+    hist = validation.hydrostatic_history(sim, end, SAMPLE_INTERVAL, split_every=SPLIT_EVERY, split_from=settle)
+    wp.synchronize_device(sim.device)
+    wall = time.perf_counter() - t0 - hist.split_seconds
+    err = validation.hydrostatic_errors(hist, scene.fluid_height, scene.physics.density, scene.gravity_magnitude,
+                                        settle)
+    return sim, err, wall
+
+
 def still_tank_3d(dev, spacings, gradients=("symmetric",), courants=(None, 0.8), settle=2.0, end=4.0) -> list[str]:
     """The table's lines (markdown) for every spacing x gradient form x c dt / l0 (None: the
     scene's own)."""
@@ -63,14 +78,7 @@ def still_tank_3d(dev, spacings, gradients=("symmetric",), courants=(None, 0.8),
                                      else courant)).validate()
         for l0 in spacings for gradient in gradients for courant in courants]
     for scene in scenes:
-        sim = mpswarp.Simulation(scene, device=dev)
-        sim.step(2)  # compile and, on CUDA, capture before the clock starts
-        wp.synchronize_device(sim.device)
-        t0 = time.perf_counter()
-        hist = validation.hydrostatic_history(sim, end, SAMPLE_INTERVAL, split_every=SPLIT_EVERY, split_from=settle)
-        wp.synchronize_device(sim.device)
-        wall = time.perf_counter() - t0 - hist.split_seconds
-        err = validation.hydrostatic_errors(hist, depth, rho, g, settle)
+        sim, err, wall = run_still_tank(dev, scene, settle, end)
         lines.append(f"| {scene.particle_spacing:g} | {scene.physics.pressure_gradient} | "
                      f"{scene.numerics.courant_sound:g} | {sim.particle_count:,} | {sim.fluid_count:,} | "
                      f"{err.bottom:+.2%} | {err.slope:+.2%} | {err.floor_band:+.2%} | {err.noise:.2%} | "

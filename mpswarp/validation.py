@@ -79,7 +79,7 @@ def surge_front(positions: np.ndarray, l0: float, active: np.ndarray | None = No
     return float(x.max()) + 0.5 * l0 - back_wall
 
 
-def surge_front_history(sim, t_star, column_width: float, back_wall: float = 0.0) -> np.ndarray:
+def surge_front_history(sim, t_star, column_width: float, back_wall: float = 0.0, observe=None) -> np.ndarray:
     """Advance ``sim`` (a :class:`mpswarp.Simulation` of a dam break) to each T* and read Z = z / a.
 
     Args:
@@ -87,6 +87,8 @@ def surge_front_history(sim, t_star, column_width: float, back_wall: float = 0.0
         t_star: Increasing dimensionless times T* = t sqrt(2 g / a).
         column_width: a [m].
         back_wall: x of the column's back wall [m].
+        observe: Called with ``sim`` at each T* after the front is read (more readings of the
+            same samples); None: none.
 
     Returns:
         Z at each T* (the simulation stops on the step nearest each time).
@@ -97,6 +99,8 @@ def surge_front_history(sim, t_star, column_width: float, back_wall: float = 0.0
         sim.advance_to(float(t))
         active = sim.particle_kinds()[: sim.fluid_count] == FLUID
         z.append(surge_front(sim.fluid_positions(), sim.model.l0, active, back_wall) / column_width)
+        if observe is not None:
+            observe(sim)
     return np.array(z)
 
 

@@ -52,10 +52,12 @@ def test_surge_front_3d_against_martin_moyce(device):
     assert scene.fluid[0].max[0] - scene.fluid[0].min[0] == a and scene.fluid_height == 2 * a
     sim = mpswarp.Simulation(small_scene("dam_break_3d", particle_spacing=0.02), device=device)
     t_star = np.arange(0.85, 2.51, 0.15)
-    z = validation.surge_front_history(sim, t_star, a)
+    seen = []  # observe: called at each sample, after the front is read
+    z = validation.surge_front_history(sim, t_star, a, observe=lambda s: seen.append(s.time))
     t_exp, z_exp = np.array(martin_moyce("a225")).T
     ref = np.interp(t_star, t_exp, z_exp)
     assert np.all(np.abs(z - ref) / ref < 0.15), np.round((z - ref) / ref, 3)
+    assert np.allclose(seen, t_star / math.sqrt(2 * 9.8 / a), atol=sim.dt)
     assert sim.retired_count == 0
 
 
