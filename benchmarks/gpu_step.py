@@ -5,13 +5,13 @@
   passes after it, whole step (grid build included) captured in a CUDA graph and replayed,
   flags read once per frame, and from a million particles on the split layout (walls and
   dummies in fixed slots, only the fluid sorted); also with the other row split across y and z
-  (whole or half cells), 8 slabs per cell, the other list layout, 128 threads per block, without
-  the padded copies of the positions (three loads a candidate instead of one), the other layout
+  (whole or half cells), 8 slabs per cell, the other list layout, 128 threads per block, with
+  padded copies of the positions (one 16-byte load a candidate instead of three), the other layout
   (the split one below a million particles, every particle sorted above), without the lists
   (every pass reads the grid), with whole cubes (x_bins = 1, the seed's stencil, no lists), and
   the seed's cell loop in its two CUDA forms (a group of lanes per cube; staged, a thread block
   per run of cubes with the neighbour cubes' positions in shared memory); from rest, and
-  production, no padded copies, the other layout, no lists, the cell loop's two forms and
+  production, the padded copies, the other layout, no lists, the cell loop's two forms and
   baseline again in mid-flow;
 - baseline: wp.HashGrid queries in original particle order, one thread per particle, kernels
   launched one by one (no graph).
@@ -20,7 +20,7 @@ Both run in the same process on the same device; the ratio is what to quote. Als
 real-time factor (simulated seconds per wall second) of dam_break_3d at l0 = 0.01 and 0.005 m, at
 c dt / l0 = 0.4 and 0.8 (the scene's), each next to its surge-front error against Martin &
 Moyce's experiment (at the scene's dt also with the grid in every pass, a thread per row of
-cells, the other row split, 128 and 64 threads per block and without the padded copies), and a 3D still
+cells, the other row split, 128 and 64 threads per block and with the padded copies), and a 3D still
 tank's floor pressure at both.
 
     python3 benchmarks/gpu_step.py --device cuda:0 [--l0 0.0029] [--quick]
@@ -102,7 +102,7 @@ def main():
     ap.add_argument("--flow-time", type=float, default=0.3,
                     help="simulated time of the mid-flow timing of the large dam_break_3d [s]")
     ap.add_argument("--quick", action="store_true",
-                    help="for little device time (an estimated 3 min): production, without the padded copies, "
+                    help="for little device time (an estimated 3 min): production, with the padded copies, "
                          "the cell loop's two forms and the baseline from rest, the first two in mid-flow with "
                          "production's breakdown; no other tables")
     args = ap.parse_args()
@@ -124,20 +124,20 @@ def main():
                                       "split layout (only the fluid sorted each step)"),
                     dict(split_layout=not split), None)
     no_lists = ("production without lists (every pass reads the grid)", dict(neighbor_list=False), None)
-    plain = ("production without the padded copies (three loads a candidate)", {},
-             lambda sim: sim.solver.set_padded_copies(False))
+    padded_copies = ("production with the padded copies (one 16-byte load a candidate)", {},
+                     lambda sim: sim.solver.set_padded_copies(True))
     baseline = ("baseline (hash, no graph)", dict(grid="hash", use_graph=False), None)
     # the seed's cell loop in its two CUDA forms (no lists: they are the particle loop's)
     cells = [("the seed's cell loop, a group of lanes per cube (sharing through L1)", dict(search="cell-loop"), None),
              ("the seed's cell loop, staged: a block per run of cubes, the neighbour cubes in shared memory",
               dict(search="cell-loop"), lambda sim: sim.solver.set_staged_cells(True))]
-    variants = [production, plain, *cells, baseline] if args.quick else [
+    variants = [production, padded_copies, *cells, baseline] if args.quick else [
         production,
         (f"production, {other_split} rows per cell across y and z", dict(row_split=other_split), None),
         ("production, 8 slabs per cell (x_bins = 8)", dict(x_bins=8), None),
         ("production, lists particle-major", {}, lambda sim: sim.set_neighbor_list(True, "particle-major")),
         ("production, 128 threads per block", {}, lambda sim: setattr(sim.solver, "block_dim", 128)),
-        plain,
+        padded_copies,
         other_layout,
         no_lists,
         (f"without lists, {other_split} rows per cell", dict(row_split=other_split, neighbor_list=False), None),
@@ -174,8 +174,8 @@ def main():
     # The same size in mid-flow: the table above starts from rest (the column still standing),
     # and a step costs more once the column has collapsed and spread.
     flow_rows = []
-    for variant in (production, plain) if args.quick else (production, plain, other_layout, no_lists, *cells,
-                                                                baseline):
+    for variant in (production, padded_copies) if args.quick else (production, padded_copies, other_layout, no_lists,
+                                                                   *cells, baseline):
         label, kwargs, change = variant
         sim = mpswarp.Simulation(scene, device=dev, **kwargs)
         if change is not None:
@@ -230,12 +230,12 @@ def main():
             # front history (t* = 2.8): a step costs more once the column has spread.
             t_flow = sim.time
             # (lists, lanes, row split, threads per block, padded copies)
-            default = (True, 1, None, 256, True)
+            default = (True, 1, None, 256, False)
             variants = [default]
             if courant == base_scene.numerics.courant_sound:
-                variants += [(False, 1, None, 256, True), (False, 3 ** (sim.model.dimension - 1), None, 256, True),
-                             (True, 1, other_split, 256, True), (True, 1, None, 128, True), (True, 1, None, 64, True),
-                             (True, 1, None, 256, False)]
+                variants += [(False, 1, None, 256, False), (False, 3 ** (sim.model.dimension - 1), None, 256, False),
+                             (True, 1, other_split, 256, False), (True, 1, None, 128, False),
+                             (True, 1, None, 64, False), (True, 1, None, 256, True)]
             for variant in variants:
                 lists, lanes, row_split, block, padded = variant
                 run = sim

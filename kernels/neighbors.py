@@ -871,8 +871,8 @@ def _pass_kernel(module, name, data_type, one, looped, max_registers=None):
 
 def _candidate_loader(data_type, padded):
     """How the passes over the lists and the recording pass load candidate j's position: from the
-    data's padded copy (``padded``: CUDA's default form, load_candidate, which the solver gives
-    the copies), or plainly from x (the CPU's looped form, and CUDA's plain one)."""
+    data's padded copy (``padded``: CUDA's padded form, load_candidate, where the solver keeps
+    the copies), or plainly from x (the CPU's looped form, and CUDA's plain one, its default)."""
 
     @wp.func(inline=True)
     def load_j(d: data_type, x: wp.array[wp.vec3], j: int) -> wp.vec3:

@@ -393,11 +393,8 @@ class Solver:
         # gathers them into x_star and u_star. The other grids predict into those directly.
         self.x_pred = wp.array(model.initial_x, dtype=wp.vec3, device=dev) if self.reorder else self.x_star
         self.u_pred = wp.zeros(n, dtype=wp.vec3, device=dev) if self.reorder else self.u_star
-        self.x4_star = self.x4_corr = self.x4_final = self.u4_final = None
-        if dev.is_cuda and self.reorder:
-            self.set_padded_copies(True)  # (which selects the kernels of that form)
-        else:
-            self._select_kernels()
+        self.x4_star = self.x4_corr = self.x4_final = self.u4_final = None  # (set_padded_copies)
+        self._select_kernels()
         self._primed = True  # the step now running started from a state no step wrote (_prime)
         # The state whose positions the grid (and the lists) were last built from by a step (at
         # its r*), for the next step's viscosity pass; None: the next step builds one first.
@@ -433,16 +430,18 @@ class Solver:
             self._sum_static_density()
 
     def set_padded_copies(self, on: bool) -> None:
-        """Keep the step's positions padded to 16 bytes as well (the dense grid's cell order; on
-        by default on CUDA), which the passes over the lists and the recording pass then read
+        """Keep the step's positions padded to 16 bytes as well (the dense grid's cell order; off by
+        default: on an H100 the step ran 0.3-4 % slower with them, benchmarks/results/gpu_step_cuda0.md,
+        from rest and in mid-flow at 2.68M particles and at l0 = 0.01 and 0.005 m, and they take 64
+        bytes a particle), which the passes over the lists and the recording pass then read
         their candidates from, one load each instead of three (kernels/common.py,
         load_candidate): r* (``x4_star``), the corrected positions (``x4_corr``), and the step's
         final positions and velocities (``x4_final``, ``u4_final``), which the next step's
         viscosity pass reads. The gather into cell order writes x4_star and the walls' and
         dummies' slots of the others, the gradient and collision passes the fluid's; in the split
-        layout the static slots hold the model's positions from here on. Off (the CPU's default;
-        on CUDA the kernels' plain form, for benchmarks/gpu_step.py's comparison) the passes read
-        x and u themselves; the results are the same bit for bit. The CPU tests turn them on to
+        layout the static slots hold the model's positions from here on. Off (on CUDA the
+        kernels' plain form) the passes read x and u themselves; the results are the same bit for
+        bit (benchmarks/gpu_step.py times both). The CPU tests turn them on to
         hold the copies to what they copy (the CPU's looped kernels then read the velocity copy
         only, its kernels in their CUDA form all of them). The next step reads the grid, as a
         first step does: a step's viscosity pass reads the copies only from a state the last

@@ -86,7 +86,7 @@ def test_the_cuda_form_of_the_list_passes_gives_the_grid_loops_sums_bit_for_bit(
 @pytest.mark.parametrize("case", ["2d", "2d-split", "3d-no-collision"])
 def test_the_padded_copies_hold_the_positions_and_velocities_they_copy(case, device):
     """The passes over the lists read candidates from 16-byte padded copies of r*, the corrected
-    positions and the step's final state (Solver.set_padded_copies, CUDA's default; kept here
+    positions and the step's final state (Solver.set_padded_copies, off by default; kept here
     on the CPU too): after 51 steps (on CUDA, replayed from a graph) each holds exactly the vector
     array it copies, with 0 after it, in every present slot (fluid, walls, dummies), with every
     particle sorted each step or only the fluid (split layout), with and without a collision
@@ -122,18 +122,18 @@ def test_the_padded_copies_hold_the_positions_and_velocities_they_copy(case, dev
 
 @pytest.mark.parametrize("case", ["2d", "3d"])
 def test_cuda_runs_the_same_with_and_without_the_padded_copies(case, cuda_device):
-    """CUDA's kernels in their plain form (Solver.set_padded_copies(False): three loads a
-    candidate, from x itself) give the default run's positions, velocities and pressures bit for
-    bit after 40 steps."""
+    """CUDA's kernels in their padded form (Solver.set_padded_copies(True): one 16-byte load a
+    candidate) give the default plain form's positions, velocities and pressures (three loads a
+    candidate, from x itself) bit for bit after 40 steps."""
     scene = {"2d": scene_2d, "3d": scene_3d}[case]()
     runs = []
     for padded in (True, False):
         sim = mpswarp.Simulation(scene, device=cuda_device)
-        assert sim.solver.x4_star is not None
+        assert sim.solver.x4_star is None
         sim.solver.set_padded_copies(padded)
         sim.step(40)
         runs.append(sim)
-    assert runs[1].solver.x4_star is None
+    assert runs[0].solver.x4_star is not None and runs[1].solver.x4_star is None
     assert_same_run(*runs)
 
 
