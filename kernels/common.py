@@ -155,11 +155,12 @@ return x.data[j];
 """)
 def load_candidate(x4: wp.array[wp.vec4], x: wp.array[wp.vec3], j: int) -> wp.vec3:
     """x[j] of a pass's candidate positions, where the CUDA step also keeps them padded to 16 bytes
-    (x4[j] = (x[j], 0), both contiguous, read-only in the kernel, 0 <= j < len(x)): on CUDA one
-    16-byte load through the read-only data cache instead of three 4-byte ones. A warp's 32
-    candidates lie scattered over a few cache lines, and each load instruction costs an L1 access
-    per line: three loads cost three times the one's. On the CPU, which keeps no padded copies,
-    x (or x4 where a test gives the solver them: tests/test_neighbor_list.py)."""
+    (Solver.set_padded_copies; x4[j] = (x[j], 0), both contiguous, read-only in the kernel,
+    0 <= j < len(x)): on CUDA one 16-byte load through the read-only data cache instead of three
+    4-byte ones. A warp's 32 candidates lie scattered over a few cache lines, and each load
+    instruction costs an L1 access per line, so three loads should cost three times the one's (yet
+    on an H100 the step measured 0.3-4 % slower with the copies). On the CPU, which keeps no padded
+    copies, x (or x4 where a test gives the solver them: tests/test_neighbor_list.py)."""
     ...
 
 

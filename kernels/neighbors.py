@@ -35,9 +35,10 @@ from the other walls and the dummies is summed once; the step adds the fluid's p
 Arithmetic and loads of the hot loops (``kernels/common.py``): on CUDA a pair's re / r and the
 gradient's w / r^2 come from one hardware reciprocal square root (``pair_weight``,
 ``rsqrt_approx``) and candidate positions are read through the read-only data cache without
-x[j]'s bounds arithmetic (``load_position``); the passes over the lists, and the recording pass,
-read them (and the viscosity pass j's velocity) as one 16-byte load from the step's padded
-copies (``load_candidate``; the data structs' ``x4``, which the solver keeps on CUDA). The CPU
+x[j]'s bounds arithmetic (``load_position``). Where the solver keeps padded copies
+(``Solver.set_padded_copies``; off by default, slower on an H100) the passes over the lists and
+the recording pass read them (and the viscosity pass j's velocity) as one 16-byte load
+(``load_candidate``; the data structs' ``x4``). The CPU
 keeps the exact IEEE forms and plain loads, bit for bit those of the plain expressions.
 
 Loop orders: ``particle-loop`` (the textbook's: one thread per particle, which finds its cube and
@@ -1091,8 +1092,8 @@ def neighbor_kernels(grid: str, search: str, looped: bool = False, padded: bool 
 
     ``looped``: the passes over the lists loop over claimed ranges (the CPU device's form, see
     _pass_kernel); the dense particle loop's module then has a name of its own, so that each
-    device compiles only its own form. ``padded`` (the other form, CUDA's): the passes over the
-    lists and the recording pass read candidates from the padded copies
+    device compiles only its own form. ``padded`` (the other form, CUDA's with the copies): the
+    passes over the lists and the recording pass read candidates from the padded copies
     (Solver.set_padded_copies); without (``_plain``, a module of its own) from x itself. The
     looped form reads x."""
     lists = grid == "dense" and search == "particle-loop"

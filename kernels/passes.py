@@ -79,8 +79,8 @@ class PredictData:
     u_star: wp.array(dtype=wp.vec3)
     status: wp.array(dtype=wp.int32)
     dt: float
-    # the state's positions and velocities padded, as the last step wrote them (CUDA; empty for a
-    # state that step did not write): common.load_candidate
+    # the state's positions and velocities padded, as the last step wrote them (CUDA with the
+    # padded copies; empty for a state that step did not write, or without them): common.load_candidate
     x4: wp.array(dtype=wp.vec4)
     u4: wp.array(dtype=wp.vec4)
 
@@ -125,7 +125,7 @@ def viscosity_finish(c: Constants, d: PredictData, i: int, xi: wp.vec3, acc: wp.
 class DensityData:
     n: wp.array(dtype=float)
     p: wp.array(dtype=float)
-    x4: wp.array(dtype=wp.vec4)  # r* padded (the CUDA step's lists; else empty): common.load_candidate
+    x4: wp.array(dtype=wp.vec4)  # r* padded (the CUDA step's padded copies; else empty): common.load_candidate
 
 
 @wp.func
