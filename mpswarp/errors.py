@@ -16,4 +16,13 @@ class SceneError(ValueError):
 
 
 class SimulationError(RuntimeError):
-    """A run stopped by a check on the device (margin, escaped particle, NaN)."""
+    """A run stopped by a check on the device (margin, escaped particle, NaN).
+
+    Attributes:
+        check: Which check stopped it: ``"margin"``, ``"escaped"`` or ``"nan"``; None where not
+            given.
+    """
+
+    def __init__(self, message: str, check: str | None = None):
+        self.check = check
+        super().__init__(message)

@@ -262,7 +262,8 @@ class Simulation:
             i = int(s[STATUS_NAN_PARTICLE])
             raise SimulationError(
                 f"step {s[STATUS_NAN_STEP]}: {s[STATUS_NAN_COUNT]} particle(s) got a non-finite position "
-                f"(first: particle {i}); the run diverged: lower numerics.courant_sound or the sound speed")
+                f"(first: particle {i}); the run diverged: lower numerics.courant_sound or the sound speed",
+                check="nan")
         if s[STATUS_MARGIN_COUNT]:
             i = int(s[STATUS_MARGIN_PARTICLE])
             x = self._by_id(self.state.particle_x)[i, : self.model.dimension]
@@ -270,7 +271,7 @@ class Simulation:
                 f"step {s[STATUS_MARGIN_STEP]}: a particle moved more than the grid margin 0.2 l0 = "
                 f"{0.2 * self.model.l0:.4g} m in one step's prediction or correction (first: particle {i} near "
                 f"{_fmt(x)} m; {s[STATUS_MARGIN_COUNT]:,} such moves since the last check, of "
-                f"{self.particle_count:,} particles); lower numerics.courant_velocity or time_step")
+                f"{self.particle_count:,} particles); lower numerics.courant_velocity or time_step", check="margin")
         if s[STATUS_ESCAPED_COUNT]:
             i = int(s[STATUS_ESCAPED_PARTICLE])
             if self.scene.numerics.escaped == "error":
@@ -280,7 +281,7 @@ class Simulation:
                     f"step {s[STATUS_ESCAPED_STEP]}: {s[STATUS_ESCAPED_COUNT]} fluid particle(s) left the "
                     f"simulation box {_fmt(self.model.box_lo[:d])} .. {_fmt(self.model.box_hi[:d])} m "
                     f"(first: particle {i}, last at {_fmt(x)} m, whose predicted position r* left it); raise "
-                    f"tank.headroom or set numerics.escaped = 'retire'")
+                    f"tank.headroom or set numerics.escaped = 'retire'", check="escaped")
             self.retired_count += int(s[STATUS_ESCAPED_COUNT])
             self.solver.clear_flags()
 

@@ -49,8 +49,9 @@ def test_margin_violation_stops_the_run(device):
     scene = tiny()
     v = 0.5 * scene.l0 / scene.time_step  # half a spacing per step: beyond the 0.2 l0 margin
     sim = mpswarp.Simulation(scene, device=device, particles=with_particle(scene, (3, [v, 0.0])))
-    with pytest.raises(SimulationError, match=r"step 0: .*margin 0.2 l0.*particle 3"):
+    with pytest.raises(SimulationError, match=r"step 0: .*margin 0.2 l0.*particle 3") as err:
         sim.step(1)
+    assert err.value.check == "margin"
 
 
 def test_escaped_particle_is_an_error_by_default(device):
@@ -60,8 +61,9 @@ def test_escaped_particle_is_an_error_by_default(device):
     v = 0.15 * scene.l0 / scene.time_step  # inside the margin, fast enough to leave through the top
     sim = mpswarp.Simulation(scene, device=device, particles=with_particle(scene, (i, [0.0, v])))
     steps = 2 * int((scene.tank.max[1] + scene.tank.headroom - top) / (v * scene.time_step))  # gravity slows it
-    with pytest.raises(SimulationError, match=rf"left the simulation box .*particle {i}"):
+    with pytest.raises(SimulationError, match=rf"left the simulation box .*particle {i}") as err:
         sim.step(steps)
+    assert err.value.check == "escaped"
 
 
 def test_escaped_particle_retired_when_scene_says(device):
@@ -82,8 +84,9 @@ def test_nan_stops_the_run(device):
     x = sim.state.particle_x.numpy()
     x[5] = np.nan
     sim.state.particle_x.assign(x)
-    with pytest.raises(SimulationError, match="non-finite"):
+    with pytest.raises(SimulationError, match="non-finite") as err:
         sim.step(1)
+    assert err.value.check == "nan"
 
 
 def test_graph_replays_after_a_recapture_and_a_diagnostic_grid(cuda_device):
