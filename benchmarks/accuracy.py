@@ -73,9 +73,7 @@ def _scene(base, l0: float, settings: dict):
 
     physics = {k: v for k, v in settings.items() if k in {f.name for f in dataclasses.fields(mpswarp.Physics)}}
     numerics = {k: v for k, v in settings.items() if k not in physics}
-    return dataclasses.replace(base, particle_spacing=l0,
-                               physics=dataclasses.replace(base.physics, **physics),
-                               numerics=dataclasses.replace(base.numerics, **numerics)).validate()
+    return dataclasses.replace(base, particle_spacing=l0).with_overrides(physics=physics, **numerics).validate()
 
 
 def dam_scene(resolution: int, settings: dict):

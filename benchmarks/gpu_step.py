@@ -220,8 +220,7 @@ def main():
               "|---:|---:|---:|---:|---|---:|---:|---:|---|---:|---:|---:|---:|---:|"]
     for l0 in args.rtf_l0:
         for courant in (0.4, 0.8):
-            scene = dataclasses.replace(base_scene, particle_spacing=l0,
-                                        numerics=dataclasses.replace(base_scene.numerics, courant_sound=courant))
+            scene = dataclasses.replace(base_scene, particle_spacing=l0).with_overrides(courant_sound=courant)
             sim = mpswarp.Simulation(scene, device=dev)
             err = validation.front_errors(validation.surge_front_history(sim, t_ref, width), z_ref)
             # the default (lists, one thread per particle); at the scene's dt also the grid in every

@@ -66,12 +66,14 @@ class Setting:
             raise argparse.ArgumentTypeError(f"a setting is k,c_dt_over_l0,u_dt_over_l0 (three numbers): {text!r}")
         return cls(k, sound, velocity)
 
+    def __str__(self) -> str:
+        return f"{self.k:g},{self.courant_sound:g},{self.courant_velocity:g}"
+
     def apply(self, scene):
         """The scene with this setting (checked: a setting past a Courant limit is refused here)."""
-        return dataclasses.replace(
-            scene, physics=dataclasses.replace(scene.physics, sound_speed=None, sound_speed_factor=self.k),
-            numerics=dataclasses.replace(scene.numerics, courant_sound=self.courant_sound,
-                                         courant_velocity=self.courant_velocity)).validate()
+        return scene.with_overrides(physics=dict(sound_speed=None, sound_speed_factor=self.k),
+                                    courant_sound=self.courant_sound,
+                                    courant_velocity=self.courant_velocity).validate()
 
 
 class FlowReadings:
@@ -88,6 +90,14 @@ class FlowReadings:
                                                                      COMPRESSION_PERCENTILE)))
         speed = float(np.linalg.norm(sim.fluid_velocities()[active], axis=1).max())
         self.speed_courant = max(self.speed_courant, speed * sim.dt / sim.model.l0)
+
+
+def front_history_end() -> float:
+    """Simulated time of the last front sample [s]: the last of Martin & Moyce's T* <= T_STAR_MAX."""
+    base = mpswarp.resolve_scene("dam_break_3d")
+    t_ref, _ = validation.read_martin_moyce(MARTIN_MOYCE, "a225", t_star_max=T_STAR_MAX)
+    return float(validation.time_from_t_star(t_ref[-1], base.fluid[0].max[0] - base.fluid[0].min[0],
+                                             base.gravity_magnitude))
 
 
 def dam_break_rows(dev, spacings, settings, end: float | None, lines: list[str], out: Path) -> None:
@@ -121,7 +131,7 @@ def dam_break_rows(dev, spacings, settings, end: float | None, lines: list[str],
                 sim.advance_to(min(float(t), t_end))
                 sim.check()
         except mpswarp.SimulationError as e:
-            run = f"stopped at t = {sim.time:.3f} s: {'grid margin' if 'margin' in str(e) else e}"
+            run = f"stopped at t = {sim.time:.3f} s: {'grid margin' if e.check == 'margin' else e}"
         wp.synchronize_device(sim.device)
         wall, steps = time.perf_counter() - t0, sim.step_count - steps
         errors = "- | - | -" if front is None else f"{front.rms:.3f} | {front.max:.3f} | {front.mean_relative:+.1%}"
@@ -140,10 +150,10 @@ def still_tank_rows(dev, spacing: float, settings, settle: float, end: float, li
     base = mpswarp.resolve_scene("hydrostatic_3d")
     rho, g, depth = base.physics.density, base.gravity_magnitude, base.fluid_height
     lines += [f"Still tank (hydrostatic_3d, {depth} m deep, l0 = {spacing:g} m) on {device_name(dev)}: the profile "
-             f"fit's floor pressure against rho g H = {rho * g * depth:,.0f} Pa and its noise (standard deviation "
-             f"over time / rho g H), sampled from {settle:g} to {end:g} s (`tank3d.py`).", "",
-             "| k | c dt / l0 | u_max dt / l0 | dt [s] | floor | slope | noise | wall s per simulated s |",
-             "|---:|---:|---:|---:|---:|---:|---:|---:|"]
+              f"fit's floor pressure against rho g H = {rho * g * depth:,.0f} Pa and its noise (standard deviation "
+              f"over time / rho g H), sampled from {settle:g} to {end:g} s (`tank3d.py`).", "",
+              "| k | c dt / l0 | u_max dt / l0 | dt [s] | floor | slope | noise | wall s per simulated s |",
+              "|---:|---:|---:|---:|---:|---:|---:|---:|"]
     scenes = [(s, s.apply(dataclasses.replace(base, particle_spacing=spacing))) for s in settings]
     for setting, scene in scenes:
         sim, err, wall = run_still_tank(dev, scene, settle, end)
@@ -160,25 +170,26 @@ def main(argv=None) -> int:
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--l0", type=float, nargs="+", default=[0.01, 0.005], help="dam break spacings [m]")
     ap.add_argument("--settings", type=Setting.parse, nargs="+", default=[Setting.parse(s) for s in SETTINGS],
-                    help="k,c_dt_over_l0,u_dt_over_l0 each (default: %(default)s)")
-    ap.add_argument("--end", type=float, help="dam break: simulated seconds in all, at least the front history's "
-                    f"(T* = {T_STAR_MAX}: 0.316 s; default: the scene's end_time)")
+                    help=f"k,c_dt_over_l0,u_dt_over_l0 each (default: {' '.join(SETTINGS)})")
+    ap.add_argument("--end", type=float, help="dam break: simulated seconds in all, at least to the last front "
+                    "sample (default: the scene's end_time)")
     ap.add_argument("--tank-l0", type=float, default=0.02, help="still tank spacing [m]; 0: no still tank")
     ap.add_argument("--tank-settle", type=float, default=2.0, help="still tank: seconds before the averaging starts")
     ap.add_argument("--tank-end", type=float, default=4.0, help="still tank: simulated seconds in all")
     args = ap.parse_args(argv)
     if not 0.0 <= args.tank_settle < args.tank_end:
         ap.error("--tank-settle must be at least 0 and below --tank-end")
-    if args.end is not None and not args.end > 0.0:
-        ap.error("--end must be above 0")
+    if args.end is not None and not args.end >= front_history_end():
+        ap.error(f"--end must reach the last front sample, t = {front_history_end():.3f} s")
     wp.config.log_level = wp.LOG_WARNING
     dev = wp.get_device(args.device)
-    settings = " ".join(f"{s.k:g},{s.courant_sound:g},{s.courant_velocity:g}" for s in args.settings)
+    settings = " ".join(map(str, args.settings))
     out = RESULTS / f"realtime_3d_{dev.alias.replace(':', '')}.md"
     t0 = time.perf_counter()
+    end = "" if args.end is None else f"--end {args.end:g} "
     lines = ["# What real time costs in accuracy: the 3D dam break's time step", "",
              f"`python3 benchmarks/realtime_3d.py --device {args.device} --l0 {' '.join(f'{v:g}' for v in args.l0)} "
-             f"{'' if args.end is None else f'--end {args.end:g} '}--tank-l0 {args.tank_l0:g} --settings {settings}`, Warp {wp.__version__}.", "",
+             f"{end}--tank-l0 {args.tank_l0:g} --settings {settings}`, Warp {wp.__version__}.", "",
              "A setting: k in c = k sqrt(2 g H), c dt / l0 and u_max dt / l0 with u_max = sqrt(2 g H); dt is the "
              "largest both allow. The scene's is 10, 0.8, 0.1.", ""]
     dam_break_rows(dev, args.l0, args.settings, args.end, lines, out)

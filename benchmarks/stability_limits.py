@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import contextlib
-import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -71,11 +70,6 @@ def run(scene, device, steps: int) -> str:
     return "bounded: max \\|u\\| " + " / ".join(f"{u:.2g}" for u in thirds) + " m/s"
 
 
-def with_numerics(scene, physics=None, **numerics):
-    physics = dataclasses.replace(scene.physics, **(physics or {}))
-    return dataclasses.replace(scene, physics=physics, numerics=dataclasses.replace(scene.numerics, **numerics)).validate()
-
-
 def limit_rows() -> list[str]:
     """The two limits themselves against re / l0, with c dt < l0 beside them."""
     lines = ["## The limits", "",
@@ -106,9 +100,9 @@ def sound_rows(device, steps: int, cases) -> list[str]:
                     outcome = f"not run: u_max dt / l0 = {u_step:.2f} breaks u_max dt < 0.2 l0"
                 else:
                     with checks_lifted():
-                        scene = with_numerics(base, physics=dict(pressure_gradient=form), re_over_l0=re,
-                                              time_step=dt, end_time=(steps + CHUNK) * dt,
-                                              output_fps=1.0 / ((steps + CHUNK) * dt))
+                        scene = base.with_overrides(physics=dict(pressure_gradient=form), re_over_l0=re,
+                                                    time_step=dt, end_time=(steps + CHUNK) * dt,
+                                                    output_fps=1.0 / ((steps + CHUNK) * dt)).validate()
                         outcome = run(scene, device, steps)
                 lines.append(f"| {name} | {form} | {re:g} | {limit:.3f} | {ratio:g} | {ratio * limit:.3f} | {outcome} |")
                 print(lines[-1], flush=True)
@@ -127,8 +121,9 @@ def viscosity_rows(device, steps: int) -> list[str]:
     for ratio in VISCOSITY_RATIOS:
         nu = ratio * limit * l0 * l0 / dt
         with checks_lifted():
-            scene = with_numerics(base, physics=dict(kinematic_viscosity=nu, artificial_viscosity=0.0),
-                                  end_time=(steps + CHUNK) * dt, output_fps=1.0 / ((steps + CHUNK) * dt))
+            scene = base.with_overrides(physics=dict(kinematic_viscosity=nu, artificial_viscosity=0.0),
+                                        end_time=(steps + CHUNK) * dt,
+                                        output_fps=1.0 / ((steps + CHUNK) * dt)).validate()
             outcome = run(scene, device, steps)
         lines.append(f"| {limit:.4f} | {ratio:g} | {nu:.3g} | {outcome} |")
         print(lines[-1], flush=True)

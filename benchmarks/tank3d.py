@@ -72,10 +72,9 @@ def still_tank_3d(dev, spacings, gradients=("symmetric",), courants=(None, 0.8),
              "|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     # every scene checked before the first runs (a spacing that does not divide the tank fails
     # now, not after the spacings before it have run)
-    scenes = [dataclasses.replace(
-        base, particle_spacing=l0, physics=dataclasses.replace(base.physics, pressure_gradient=gradient),
-        numerics=dataclasses.replace(base.numerics, courant_sound=base.numerics.courant_sound if courant is None
-                                     else courant)).validate()
+    scenes = [dataclasses.replace(base, particle_spacing=l0).with_overrides(
+        physics=dict(pressure_gradient=gradient),
+        courant_sound=base.numerics.courant_sound if courant is None else courant).validate()
         for l0 in spacings for gradient in gradients for courant in courants]
     for scene in scenes:
         sim, err, wall = run_still_tank(dev, scene, settle, end)

@@ -287,9 +287,13 @@ class Scene:
         return (f"numerics.time_step: {broken}; adapted to dt = {self.time_step:.4g} s "
                 f"(numerics.on_courant_violation = 'adapt')")
 
-    def with_overrides(self, **numerics: Any) -> Scene:
-        """A copy with some ``numerics`` fields replaced (``grid="hash"``, ``end_time=0.1``)."""
-        return dataclasses.replace(self, numerics=dataclasses.replace(self.numerics, **numerics))
+    def with_overrides(self, physics: dict[str, Any] | None = None, **numerics: Any) -> Scene:
+        """A copy with some ``numerics`` fields replaced (``grid="hash"``, ``end_time=0.1``), and
+        the ``physics`` fields given (``physics={"sound_speed_factor": 7.0}``). Not validated."""
+        changes = {"numerics": dataclasses.replace(self.numerics, **numerics)}
+        if physics:
+            changes["physics"] = dataclasses.replace(self.physics, **physics)
+        return dataclasses.replace(self, **changes)
 
     def validate(self) -> Scene:
         """Check every field; raise :class:`SceneError` naming the first bad one. Returns self."""

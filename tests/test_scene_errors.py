@@ -28,6 +28,16 @@ def test_base_scene_is_valid():
     assert scene_from_dict(base()).name == "dam_break_2d"
 
 
+def test_with_overrides_replaces_numerics_and_physics_in_a_copy():
+    scene = scene_from_dict(base())
+    changed = scene.with_overrides(physics={"sound_speed_factor": 7.0}, courant_sound=1.0, courant_velocity=0.2)
+    assert (changed.physics.sound_speed_factor, changed.numerics.courant_sound, changed.numerics.courant_velocity) \
+        == (7.0, 1.0, 0.2)
+    assert changed.physics.density == scene.physics.density and changed.numerics.grid == scene.numerics.grid
+    assert (scene.physics.sound_speed_factor, scene.numerics.courant_sound) != (7.0, 1.0)  # the original kept
+    assert changed.validate().time_step == pytest.approx(scene.l0 / changed.sound_speed)  # c dt = l0 binds
+
+
 def test_unknown_key():
     d = base()
     d["physics"]["viscosity"] = 1e-6
