@@ -42,7 +42,7 @@ import mpswarp
 from accuracy import MARTIN_MOYCE, T_STAR_MAX
 from mpswarp import validation
 from mpswarp.particles import count_particles
-from mpswarp.solver import CUDA_SPLIT_MIN_PARTICLES
+from mpswarp.solver import BLOCK_DIM, CUDA_SPLIT_MIN_PARTICLES, SMALL_BLOCK_DIM, default_block_dim
 from tank3d import still_tank_3d
 from timing import seconds_per_step, write_table
 
@@ -119,6 +119,8 @@ def main():
     other_split = 2 if mpswarp.model.ROW_SPLIT == 1 else 1
     split = count_particles(scene).total >= CUDA_SPLIT_MIN_PARTICLES  # the default layout there
     layout = "split layout" if split else "every particle sorted"
+    block = default_block_dim(dev, count_particles(scene).total)  # production's threads per block
+    other_block = BLOCK_DIM if block == SMALL_BLOCK_DIM else SMALL_BLOCK_DIM
     production = (f"production (dense, clipped stencil, neighbour lists, graph, {layout})", {}, None)
     other_layout = ("production, " + ("every particle sorted each step (no split layout)" if split else
                                       "split layout (only the fluid sorted each step)"),
@@ -136,7 +138,7 @@ def main():
         (f"production, {other_split} rows per cell across y and z", dict(row_split=other_split), None),
         ("production, 8 slabs per cell (x_bins = 8)", dict(x_bins=8), None),
         ("production, lists particle-major", {}, lambda sim: sim.set_neighbor_list(True, "particle-major")),
-        ("production, 128 threads per block", {}, lambda sim: setattr(sim.solver, "block_dim", 128)),
+        (f"production, {other_block} threads per block", {}, lambda sim: setattr(sim.solver, "block_dim", other_block)),
         padded_copies,
         other_layout,
         no_lists,
@@ -229,12 +231,14 @@ def main():
             # front history (t* = 2.8): a step costs more once the column has spread.
             t_flow = sim.time
             # (lists, lanes, row split, threads per block, padded copies)
-            default = (True, 1, None, 256, False)
+            block = sim.solver.block_dim  # the default at this size
+            default = (True, 1, None, block, False)
             variants = [default]
             if courant == base_scene.numerics.courant_sound:
-                variants += [(False, 1, None, 256, False), (False, 3 ** (sim.model.dimension - 1), None, 256, False),
-                             (True, 1, other_split, 256, False), (True, 1, None, 128, False),
-                             (True, 1, None, 64, False), (True, 1, None, 256, True)]
+                variants += [(False, 1, None, block, False), (False, 3 ** (sim.model.dimension - 1), None, block, False),
+                             (True, 1, other_split, block, False),
+                             *[(True, 1, None, b, False) for b in (256, 128, 64) if b != block],
+                             (True, 1, None, block, True)]
             for variant in variants:
                 lists, lanes, row_split, block, padded = variant
                 run = sim

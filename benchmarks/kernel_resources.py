@@ -132,7 +132,7 @@ def main():
     wp.config.quiet = True
     wp.init()
     from mpswarp.kernels import grid, integrate, neighbors, team
-    from mpswarp.solver import BLOCK_DIM
+    from mpswarp.solver import BLOCK_DIM, CUDA_SMALL_BLOCK_MIN_PARTICLES, SMALL_BLOCK_DIM
 
     if args.record_cap is not None:
         neighbors.RECORD_MAX_REGISTERS = args.record_cap
@@ -165,7 +165,8 @@ def main():
              f"passes over the lists {neighbors.LIST_MAX_REGISTERS} registers. Resident warps per SM (of "
              f"{limits['warps']}) from the register file ({limits['registers']:,}, allocated per warp in "
              f"units of {REGISTER_UNIT}) and shared memory; the step's kernels launch "
-             f"{BLOCK_DIM} threads per block, the staged cell loop's (shared: its staged rows) "
+             f"{BLOCK_DIM} threads per block ({SMALL_BLOCK_DIM} from {CUDA_SMALL_BLOCK_MIN_PARTICLES:,} particles "
+             "on), the staged cell loop's (shared: its staged rows) "
              f"{neighbors.STAGE_BLOCK[2]} in 2D and {neighbors.STAGE_BLOCK[3]} in 3D.", "",
              "| module | kernel | registers | spill stores [B] | spill loads [B] | stack [B] | shared [B] | "
              + " | ".join(f"warps/SM at {b}" for b in BLOCK_SIZES) + " |",

@@ -30,18 +30,27 @@ from pathlib import Path
 from timing import write_table
 
 RESULTS = Path(__file__).parent / "results"
-# Compared against the defaults (kernels/neighbors.py, mpswarp/solver.py), which come first.
-OTHER_VARIANTS = ("64:48:256", "56:48:128", "48:48:256")
+# Compared against the defaults (kernels/neighbors.py, mpswarp/solver.py), which come first: these
+# recording-pass caps at the default block size, and the default caps at these block sizes.
+OTHER_RECORD_CAPS = ("64", "48")
+OTHER_BLOCKS = (256, 128)
 
 
-def default_variants() -> list[str]:
-    """The code's own caps and block size, then OTHER_VARIANTS (less any that equals them)."""
+def default_variants(device: str, l0: float) -> list[str]:
+    """The code's own caps and block size at l0, then the other record caps and block sizes."""
+    import warp as wp
+
+    import mpswarp
     from mpswarp.kernels import neighbors
-    from mpswarp.solver import BLOCK_DIM
+    from mpswarp.solver import default_block_dim
 
+    scene = dataclasses.replace(mpswarp.resolve_scene("dam_break_3d"), particle_spacing=l0)
+    block = default_block_dim(wp.get_device(device), mpswarp.count_particles(scene).total)
     caps = ["none" if c is None else str(c) for c in (neighbors.RECORD_MAX_REGISTERS, neighbors.LIST_MAX_REGISTERS)]
-    reference = ":".join(caps + [str(BLOCK_DIM)])
-    return [reference] + [v for v in OTHER_VARIANTS if v != reference]
+    reference = ":".join(caps + [str(block)])
+    others = [f"{cap}:{caps[1]}:{block}" for cap in OTHER_RECORD_CAPS] + [
+        f"{caps[0]}:{caps[1]}:{b}" for b in OTHER_BLOCKS]
+    return [reference] + [v for v in dict.fromkeys(others) if v != reference]
 
 
 def parse_variant(text: str) -> tuple[int | None, int | None, int]:
@@ -91,19 +100,20 @@ def main():
     ap.add_argument("--l0", type=float, default=0.0025, help="spacing of dam_break_3d [m]")
     ap.add_argument("--flow-time", type=float, default=0.3, help="simulated time of the mid-flow timing [s]")
     ap.add_argument("--variants", help="comma-separated record_cap:list_cap:threads_per_block; the first is the "
-                    "reference (default: the code's own, then " + ", ".join(OTHER_VARIANTS) + ")")
+                    "reference (default: the code's own at --l0, then record caps " + ", ".join(OTHER_RECORD_CAPS)
+                    + " and " + ", ".join(map(str, OTHER_BLOCKS)) + " threads per block)")
     ap.add_argument("--rounds", type=int, default=2, help="times each variant runs, alternating")
     ap.add_argument("--one", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.one:
         print("RESULT " + json.dumps(run_one(args.one, args.device, args.l0, args.flow_time)), flush=True)
         return
-    variants = args.variants.split(",") if args.variants else default_variants()
-    for v in variants:
-        parse_variant(v)
     if not args.device.startswith("cuda"):
         raise SystemExit(f"register_caps.py times CUDA register caps and block sizes: {args.device} is not a CUDA "
                          "device (benchmarks/kernel_resources.py inspects the caps without one)")
+    variants = args.variants.split(",") if args.variants else default_variants(args.device, args.l0)
+    for v in variants:
+        parse_variant(v)
 
     results = {v: [] for v in variants}
     for _ in range(args.rounds):

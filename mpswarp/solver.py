@@ -49,10 +49,22 @@ INSERTION_BUDGET = 8
 # 0.270 / 0.301 at 98,536, where its second span per row costs more than the walls' sort saves.
 CUDA_SPLIT_MIN_PARTICLES = 1_000_000
 # Threads per block of the neighbour passes on CUDA (Solver.block_dim; benchmarks/gpu_step.py and
-# benchmarks/register_caps.py compare others).
+# benchmarks/register_caps.py compare others): BLOCK_DIM, and SMALL_BLOCK_DIM from
+# CUDA_SMALL_BLOCK_MIN_PARTICLES particles on. dam_break_3d, ms per step with 256 against 128: at
+# 2,680,576 particles 1.637 / 2.607 against 1.589 / 2.540 from rest / in mid-flow (NVIDIA H200),
+# 1.779 against 1.732 from rest (NVIDIA H100, padded copies on); from the flow state at T* = 2.8,
+# 0.534 against 0.522 at 478,016 (H200; H100: 0.562 against 0.552), but 0.199 against 0.209 at
+# 98,536 (H200; H100: 0.209 against 0.217). The threshold lies between the two sizes measured.
 BLOCK_DIM = 256
+SMALL_BLOCK_DIM = 128
+CUDA_SMALL_BLOCK_MIN_PARTICLES = 250_000
 _TARGETS = {spec.name: spec.targets for spec in PASSES}
 _FLAG_SLOTS = (STATUS_MARGIN_COUNT, STATUS_ESCAPED_COUNT, STATUS_NAN_COUNT)  # count, first particle, first step
+
+
+def default_block_dim(device, particles: int) -> int:
+    """Threads per block of the neighbour passes for ``particles`` on ``device`` (the CPU ignores it)."""
+    return SMALL_BLOCK_DIM if device.is_cuda and particles >= CUDA_SMALL_BLOCK_MIN_PARTICLES else BLOCK_DIM
 
 
 class _HandOff:
@@ -418,7 +430,7 @@ class Solver:
             self.hash_grid.reserve(n)
             g.hash_id = self.hash_grid.id
         self.neighbor_grid = g
-        self.block_dim = BLOCK_DIM
+        self.block_dim = default_block_dim(dev, n)
         g.particle_lanes = 1
         g.list_stale = wp.ones(model.cell_count, dtype=wp.int32, device=dev)
         self.set_neighbor_list(True if neighbor_list is None else neighbor_list)

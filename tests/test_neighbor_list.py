@@ -137,6 +137,23 @@ def test_cuda_runs_the_same_with_and_without_the_padded_copies(case, cuda_device
     assert_same_run(*runs)
 
 
+@pytest.mark.parametrize("case", ["2d", "3d"])
+def test_cuda_runs_the_same_at_every_block_size(case, cuda_device):
+    """The neighbour passes' threads per block (Solver.block_dim: 256, and 128 from
+    CUDA_SMALL_BLOCK_MIN_PARTICLES particles on) change how the threads are grouped, not what
+    each computes: 64, 128 and 256 give the same positions, velocities and pressures bit for bit
+    after 40 steps."""
+    scene = {"2d": scene_2d, "3d": scene_3d}[case]()
+    runs = []
+    for block in (256, 128, 64):
+        sim = mpswarp.Simulation(scene, device=cuda_device)
+        sim.solver.block_dim = block
+        sim.step(40)
+        runs.append(sim)
+    assert_same_run(runs[0], runs[1])
+    assert_same_run(runs[0], runs[2])
+
+
 def list_of(sim, i):
     g = sim.solver.neighbor_grid
     count, index = g.list_count.numpy()[i], g.list_index.numpy()
