@@ -17,7 +17,7 @@ at about 0.35 s and runs up it) and reads, at Martin & Moyce's (1952) times up t
 then whether the run reached the end: a step that moves a particle further than the margin stops
 it with an error naming the particle (the run-up jet at the far wall is faster than sqrt(2 g H)),
 and the table says when. Over the run it gives ms per step and the real-time factor on the device
-(the host's reads of the samples and the checks included).
+(the host's reads of the samples and the checks included), and the factor without the reads.
 The still tank (``hydrostatic_3d``, at ``--tank-l0``) gives each setting's floor pressure against
 rho g H and its noise.
 
@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import statistics
 import time
 from pathlib import Path
 
@@ -82,14 +83,31 @@ class FlowReadings:
     def __init__(self):
         self.compression = 0.0
         self.speed_courant = 0.0
+        self.samples = 0
 
     def __call__(self, sim) -> None:
+        self.samples += 1
         n = sim.fluid_number_densities()
         active = sim.particle_kinds()[: sim.fluid_count] == mpswarp.FLUID
         self.compression = max(self.compression, float(np.percentile(n[active] / sim.model.n0 - 1.0,
                                                                      COMPRESSION_PERCENTILE)))
         speed = float(np.linalg.norm(sim.fluid_velocities()[active], axis=1).max())
         self.speed_courant = max(self.speed_courant, speed * sim.dt / sim.model.l0)
+
+
+def sample_read_seconds(sim, repeats: int = 5) -> float:
+    """Median wall seconds of one front sample's host reads (the front's and FlowReadings'),
+    timed at the simulation's present state: the reads' cost depends on the array sizes, not on
+    the flow, so samples x this is what the reads added to a run."""
+    times = []
+    for _ in range(repeats):
+        wp.synchronize_device(sim.device)
+        t0 = time.perf_counter()
+        active = sim.particle_kinds()[: sim.fluid_count] == mpswarp.FLUID
+        validation.surge_front(sim.fluid_positions(), sim.model.l0, active)
+        FlowReadings()(sim)
+        times.append(time.perf_counter() - t0)
+    return statistics.median(times)
 
 
 def front_history_end() -> float:
@@ -113,10 +131,12 @@ def dam_break_rows(dev, spacings, settings, end: float | None, lines: list[str],
               "u dt / l0, the largest over those samples; whether the run reached the end (the device checks "
               f"every {CHECK_INTERVAL:g} s: a particle past the grid margin stops it) and, over the run, ms per "
               "step and the real-time factor (simulated s per wall s; kernels compiled first, the host's reads "
-              "of the samples and the checks included).", "",
+              "of the samples and the checks included), and the factor without the reads (the run's wall time "
+              "less the samples times one sample's reads, timed after the run).", "",
               "| l0 [m] | particles | fluid | k | c [m/s] | c dt / l0 | u_max dt / l0 | dt [s] | front RMS / a | "
-              "front max / a | lead | compression | fastest u dt / l0 | run | ms/step | real-time factor |",
-              "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|"]
+              "front max / a | lead | compression | fastest u dt / l0 | run | ms/step | real-time factor | "
+              "without the reads |",
+              "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|---:|---:|---:|"]
     # every scene checked before the first run (a setting past a limit fails now, not hours in)
     scenes = [(s, s.apply(dataclasses.replace(base, particle_spacing=l0))) for l0 in spacings for s in settings]
     for setting, scene in scenes:
@@ -134,11 +154,12 @@ def dam_break_rows(dev, spacings, settings, end: float | None, lines: list[str],
             run = f"stopped at t = {sim.time:.3f} s: {'grid margin' if e.check == 'margin' else e}"
         wp.synchronize_device(sim.device)
         wall, steps = time.perf_counter() - t0, sim.step_count - steps
+        stepping = wall - flow.samples * sample_read_seconds(sim)
         errors = "- | - | -" if front is None else f"{front.rms:.3f} | {front.max:.3f} | {front.mean_relative:+.1%}"
         lines.append(f"| {scene.particle_spacing:g} | {sim.particle_count:,} | {sim.fluid_count:,} | {setting.k:g} | "
                      f"{scene.sound_speed:.1f} | {setting.courant_sound:g} | {setting.courant_velocity:g} | "
                      f"{sim.dt:.3g} | {errors} | {flow.compression:.2%} | {flow.speed_courant:.3f} | {run} | "
-                     f"{wall / steps * 1e3:.3g} | {steps * sim.dt / wall:.3g} |")
+                     f"{wall / steps * 1e3:.3g} | {steps * sim.dt / wall:.3g} | {steps * sim.dt / stepping:.3g} |")
         print(lines[-1], flush=True)
         write_table(out, lines)
         del sim
