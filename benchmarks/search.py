@@ -10,7 +10,10 @@ the median round: a shared machine's slow stretches, which last tens of seconds,
 different configurations each round instead of skewing one row of the table.
 
     python3 benchmarks/search.py --device cpu --quick
-    python3 benchmarks/search.py --device cuda:0
+    python3 benchmarks/search.py --device cuda:0 [--no-largest]
+
+On CUDA the table then goes on with the production variant alone at finer spacings of
+dam_break_3d, up to the largest whose estimated peak memory fits the device (``largest_fitting``).
 
 Writes benchmarks/results/search_<device>.csv and .md, and search_<device>.png (log-log time per
 step against particle count, one line per variant) where matplotlib is installed.
@@ -41,6 +44,14 @@ VARIANTS = [("all-pairs", "dense"), ("particle-loop", "cubes"), ("particle-loop"
 CUDA_VARIANTS = [("cell-loop", "staged")]
 DENSE_VARIANTS = {"cubes": dict(x_bins=1, neighbor_list=False), "clipped": dict(neighbor_list=False), "staged": {}}
 FIXED_TIME = 0.1  # simulated seconds for the "time to a fixed simulated time" column
+# On CUDA, past the table's resolutions, the production variant (particle loop, dense grid with
+# lists) alone at finer spacings of dam_break_3d, as far as its peak device memory, estimated at
+# PRODUCTION_BYTES_PER_PARTICLE a particle (1,406 MiB at 2,680,576 particles on an NVIDIA H200:
+# 550), stays under LARGEST_MEMORY_FRACTION of the device's, and its lists' indices within int32:
+# the largest that fits the device.
+LARGEST_RES3 = (0.00125, 0.001, 0.0008)  # 17.1M, 31.6M, 59.3M particles (the last past the lists' range)
+PRODUCTION_BYTES_PER_PARTICLE = 560
+LARGEST_MEMORY_FRACTION = 0.7
 A = 0.146
 
 
@@ -88,7 +99,27 @@ def measure(name, resolution, search, grid, device, graph, steps, repeats) -> di
     }
 
 
-def plan(device: str, quick: bool):
+def largest_fitting(total_memory: int) -> list[float]:
+    """The spacings of LARGEST_RES3 whose production run fits ``total_memory`` bytes (estimated)
+    and the int32 range of the neighbour lists' indices (the solver refuses more: about 38M
+    particles in 3D)."""
+    import mpswarp
+    from mpswarp.model import list_capacity
+
+    budget = LARGEST_MEMORY_FRACTION * total_memory
+    fitting = []
+    for r in LARGEST_RES3:
+        scene = scene_at("dam_break_3d", r)
+        total = mpswarp.count_particles(scene).total
+        capacity = list_capacity(scene.dimension, scene.numerics.re_over_l0)
+        if total * PRODUCTION_BYTES_PER_PARTICLE <= budget and total * (capacity + 1) < 2**31:
+            fitting.append(r)
+    return fitting
+
+
+def plan(device: str, quick: bool, largest: bool = False):
+    """(scene, resolution, search, grid, all-pairs' particle limit) of every configuration;
+    ``largest`` (CUDA): then the production variant at the spacings that fit the device."""
     cuda = device.startswith("cuda")
     if cuda:
         res2 = [20, 64, 256]
@@ -102,6 +133,11 @@ def plan(device: str, quick: bool):
         for r in resolutions:
             for search, grid in VARIANTS + (CUDA_VARIANTS if cuda else []):
                 yield name, r, search, grid, pairs_max
+    if cuda and largest and not quick:
+        import warp as wp
+
+        for r in largest_fitting(wp.get_device(device).total_memory):
+            yield "dam_break_3d", r, "particle-loop", "dense", pairs_max
 
 
 def main() -> None:
@@ -109,6 +145,9 @@ def main() -> None:
     ap.add_argument("--device", default="cpu")
     ap.add_argument("--quick", action="store_true", help="fewer resolutions and steps")
     ap.add_argument("--no-graph", action="store_true", help="launch kernels one by one on CUDA")
+    ap.add_argument("--no-largest", action="store_true",
+                    help="CUDA: leave out the production variant's runs at the spacings past the table's, up to "
+                         "the largest that fits the device")
     ap.add_argument("--rounds", type=int, default=None,
                     help="run the whole plan this many times and take each configuration's median over "
                          "the rounds (default: 3 on the CPU, 1 on CUDA)")
@@ -124,7 +163,7 @@ def main() -> None:
     if rounds < 1:
         ap.error("--rounds must be at least 1")
     jobs = []
-    for name, r, search, grid, pairs_max in plan(args.device, args.quick):
+    for name, r, search, grid, pairs_max in plan(args.device, args.quick, largest=not args.no_largest):
         counts = mpswarp.count_particles(scene_at(name, r))
         if search == "all-pairs" and counts.total > pairs_max:
             continue

@@ -39,6 +39,13 @@ def lattice_sites_within(dimension: int, radius: float) -> int:
     return int(np.count_nonzero((r2 > 0) & (r2 < radius * radius)))
 
 
+def list_capacity(dimension: int, re_over_l0: float) -> int:
+    """Entries a particle's neighbour list holds (Solver.set_neighbor_list): its neighbours within
+    re + LIST_SKIN l0, room for 1.6x the lattice's count (12 in 2D, 32 in 3D for re = 2.1 l0),
+    in whole 8s."""
+    return 8 * math.ceil(1.6 * lattice_sites_within(dimension, re_over_l0 + LIST_SKIN) / 8)
+
+
 def check_particles(particles: Particles, dimension: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Given initial particles as (positions, velocities, kinds) arrays (float32, float32, int32),
     checked on the host before anything is built from them.
@@ -246,10 +253,7 @@ class Model:
         self.row_count = self.row_dims[0] * self.row_dims[1]
         self.bin_cells = dims[0] * self.row_count
         self.bin_count = self.bin_cells * self.x_bins
-        # Neighbour lists (Solver.set_neighbor_list): each fluid particle's neighbours within
-        # re + LIST_SKIN l0, room for 1.6x the lattice's count (12 in 2D, 32 in 3D for re = 2.1 l0),
-        # in whole 8s.
-        self.list_capacity = 8 * math.ceil(1.6 * lattice_sites_within(d, self.re / l0 + LIST_SKIN) / 8)
+        self.list_capacity = list_capacity(d, self.re / l0)
 
         if given is None:
             counts = count_particles(scene)

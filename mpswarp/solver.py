@@ -33,6 +33,7 @@ from .kernels.passes import (
     PredictData,
 )
 from .checks import check_choice, check_flag, check_integer
+from .errors import SceneError
 from .model import Model, State
 from .scene import GRIDS, SEARCHES, VELOCITY_COURANT_LIMIT
 
@@ -60,6 +61,14 @@ SMALL_BLOCK_DIM = 128
 CUDA_SMALL_BLOCK_MIN_PARTICLES = 250_000
 _TARGETS = {spec.name: spec.targets for spec in PASSES}
 _FLAG_SLOTS = (STATUS_MARGIN_COUNT, STATUS_ESCAPED_COUNT, STATUS_NAN_COUNT)  # count, first particle, first step
+
+
+def _check_index_range(entries: int, what: str, instead: str) -> None:
+    """Refuse an array whose indices (up to ``entries``) the kernels' 32-bit index arithmetic would
+    overflow, before it is allocated."""
+    if entries > _INT_MAX:
+        raise SceneError("particle_spacing", f"{what} take indices up to {entries:,}, past the int32 range of the "
+                                             f"kernels' index arithmetic: a coarser particle_spacing, {instead}")
 
 
 def default_block_dim(device, particles: int) -> int:
@@ -581,6 +590,10 @@ class Solver:
             raise ValueError("neighbour lists and several lanes per particle exclude each other")
         n = m.particle_count
         cap = m.list_capacity if on else 0
+        # a pass's loop over a list ends at i + count * n (slot-major) or i * cap + count: one list
+        # beyond the last entry
+        _check_index_range(n * (cap + 1), f"the neighbour lists of {n:,} particles, {cap} entries each",
+                           "or Simulation(..., neighbor_list=False), which keeps none")
         g.list_capacity = cap
         g.list_index = wp.zeros(max(1, n * cap), dtype=wp.int32, device=dev)
         g.list_count = wp.zeros(n if on else 1, dtype=wp.int32, device=dev)
@@ -616,6 +629,8 @@ class Solver:
                              "first (set_neighbor_list(False))")
         g, dev = self.neighbor_grid, self.model.device
         size = self.model.particle_count * lanes if lanes > 1 else 1
+        _check_index_range(size, f"the partial sums of {self.model.particle_count:,} particles, {lanes} lanes each",
+                           "or fewer lanes")
         g.partial_f = wp.zeros(size, dtype=float, device=dev)
         g.partial_v = wp.zeros(size, dtype=wp.vec3, device=dev)
         g.partial_i = wp.zeros(size, dtype=wp.int32, device=dev)

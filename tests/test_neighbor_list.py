@@ -137,6 +137,27 @@ def test_cuda_runs_the_same_with_and_without_the_padded_copies(case, cuda_device
     assert_same_run(*runs)
 
 
+def test_lists_past_the_int32_index_range_are_refused_before_they_are_allocated():
+    """The passes index the lists in 32 bits (i + k * n for slot k of particle i): lists whose
+    indices would pass 2^31 - 1 (3D: 56 entries a particle, from ~38M particles) are refused with
+    the field and the way out named, before the array is allocated (it would take 8 GiB here),
+    as are the lanes' partial sums."""
+    sim = mpswarp.Simulation(scene_2d(), device="cpu")
+    n = sim.particle_count
+    limit = 2**31 - 1
+    sim.model.list_capacity = limit // n  # (cap + 1) * n > limit: the loops' end passes it
+    with pytest.raises(mpswarp.SceneError, match=r"particle_spacing: the neighbour lists .* int32") as err:
+        sim.set_neighbor_list(True)
+    assert "neighbor_list=False" in str(err.value)
+    sim.model.list_capacity = 8
+    sim.set_neighbor_list(True)  # small again: taken
+    sim.set_neighbor_list(False)
+    with pytest.raises(mpswarp.SceneError, match=r"partial sums .* int32"):
+        sim.set_particle_lanes(limit // n + 1)
+    sim.step(2)  # the refusals left the simulation as it was
+    assert np.isfinite(sim.fluid_positions()).all()
+
+
 @pytest.mark.parametrize("case", ["2d", "3d"])
 def test_cuda_runs_the_same_at_every_block_size(case, cuda_device):
     """The neighbour passes' threads per block (Solver.block_dim: 256, and 128 from
