@@ -117,9 +117,10 @@ def main():
     scene = dataclasses.replace(base_scene, particle_spacing=args.l0)
     # (label, Simulation arguments, change before the first step); the first row is production.
     other_split = 2 if mpswarp.model.ROW_SPLIT == 1 else 1
-    split = count_particles(scene).total >= CUDA_SPLIT_MIN_PARTICLES  # the default layout there
+    total = count_particles(scene).total
+    split = total >= CUDA_SPLIT_MIN_PARTICLES  # the default layout there
     layout = "split layout" if split else "every particle sorted"
-    block = default_block_dim(dev, count_particles(scene).total)  # production's threads per block
+    block = default_block_dim(dev, total)  # production's threads per block
     other_block = BLOCK_DIM if block == SMALL_BLOCK_DIM else SMALL_BLOCK_DIM
     production = (f"production (dense, clipped stencil, neighbour lists, graph, {layout})", {}, None)
     other_layout = ("production, " + ("every particle sorted each step (no split layout)" if split else

@@ -46,6 +46,13 @@ def list_capacity(dimension: int, re_over_l0: float) -> int:
     return 8 * math.ceil(1.6 * lattice_sites_within(dimension, re_over_l0 + LIST_SKIN) / 8)
 
 
+def list_index_end(particles: int, capacity: int) -> int:
+    """The largest index the passes' loops over the neighbour lists reach: a loop ends at
+    i + count * n (slot-major) or i * capacity + count, one list beyond the last entry. The
+    kernels' index arithmetic is 32-bit, so it must stay within int32 (Solver.set_neighbor_list)."""
+    return particles * (capacity + 1)
+
+
 def check_particles(particles: Particles, dimension: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Given initial particles as (positions, velocities, kinds) arrays (float32, float32, int32),
     checked on the host before anything is built from them.

@@ -34,7 +34,7 @@ from .kernels.passes import (
 )
 from .checks import check_choice, check_flag, check_integer
 from .errors import SceneError
-from .model import Model, State
+from .model import Model, State, list_index_end
 from .scene import GRIDS, SEARCHES, VELOCITY_COURANT_LIMIT
 
 _INT_MAX = np.iinfo(np.int32).max
@@ -590,9 +590,7 @@ class Solver:
             raise ValueError("neighbour lists and several lanes per particle exclude each other")
         n = m.particle_count
         cap = m.list_capacity if on else 0
-        # a pass's loop over a list ends at i + count * n (slot-major) or i * cap + count: one list
-        # beyond the last entry
-        _check_index_range(n * (cap + 1), f"the neighbour lists of {n:,} particles, {cap} entries each",
+        _check_index_range(list_index_end(n, cap), f"the neighbour lists of {n:,} particles, {cap} entries each",
                            "or Simulation(..., neighbor_list=False), which keeps none")
         g.list_capacity = cap
         g.list_index = wp.zeros(max(1, n * cap), dtype=wp.int32, device=dev)
