@@ -99,7 +99,13 @@ RECORD_MAX_REGISTERS = 56
 # 0.81 ms on the CPU. Looking up each row's spans while the row before is read, so that their
 # bin-start loads overlap its candidates, made it slower too: 1.78 against 1.70 ms from rest and
 # 2.92 against 2.71 ms in mid-flow at 2.68M, 0.433 against 0.405 ms at 478k, NVIDIA H100; it
-# spills more, 128 against 88 bytes at the cap of 56, and a cap of 64 did not help: 1.79 ms.)
+# spills more, 128 against 88 bytes at the cap of 56, and a cap of 64 did not help: 1.79 ms.
+# Reading a span's candidates two or four at a time, their loads first (as the passes over the
+# lists read theirs), made it slower still: 1.71 and 1.95 against 1.59 ms from rest, 3.25 and
+# 3.69 against 2.54 ms in mid-flow at 2.68M particles, NVIDIA H200, the same run bit for bit.
+# So did staging the list's stores in shared memory and making them once the scan is done, so
+# that a warp's lanes store entry k together (in mid-flow the stores cost 0.46 ms of the pass's
+# 1.26, benchmarks/pass_floor.py): 2.04 / 2.91 against 1.58 / 2.52 ms, H200.)
 # The CUDA module of the lists compiles without fused multiply-adds: with them the compiler fuses
 # the unrolled loop's arithmetic otherwise than the grid loop's, and the lists' sums would differ
 # from the grid's in the last bit (tests/test_neighbor_list.py holds them to bit for bit). That
