@@ -580,12 +580,13 @@ class Solver:
         ``layout``: ``"slot-major"`` (entry k of every particle together: a warp's 32 threads read
         32 consecutive entries; the default on a GPU) or ``"particle-major"`` (each particle's list
         contiguous; the default on the CPU). The layout changes no result. (Two other layouts were
-        measured and left out, NVIDIA H200, 2.68M particles, ms per step from rest / in mid-flow:
-        tiles of a warp's 32 slots, each tile's lists one block, 1.585 / 2.537 against 1.595 /
-        2.556; in such tiles a slot's entries in groups of four, each group one 16-byte load and
-        stored by the recording pass once full, which read the indices alone 2.5 times faster
-        (``benchmarks/pass_floor.py``) but made the step no faster, 1.656 / 2.649 against
-        1.666 / 2.634, the recording pass slower by the group it holds.)
+        measured and left out, NVIDIA H200, 2.68M particles, ms per step from rest / in mid-flow,
+        against 1.58-1.59 / 2.52-2.55 for production: tiles of a warp's 32 slots, each tile's
+        lists one block, 1.585 / 2.537 against 1.595 / 2.556 for slot-major in the same build; in
+        such tiles a slot's entries in groups of four, each group one 16-byte load and stored by
+        the recording pass once full, which read the indices alone 2.5 times faster
+        (``benchmarks/pass_floor.py``) but made the step slower, 1.656 / 2.649, the recording
+        pass slower by the group it holds.)
         """
         g, dev, m = self.neighbor_grid, self.model.device, self.model
         layout = layout or ("slot-major" if dev.is_cuda else "particle-major")
