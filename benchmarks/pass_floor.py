@@ -18,8 +18,8 @@ nothing else.
 A real pass close to its floor is bound by its loads: only fewer or cheaper loads make it faster.
 The floors check themselves: the scan counts, for every fluid particle, exactly the pairs the
 recording pass listed, and the gathers' sums are recomputed on the host from the lists for a
-sample of particles. The real passes' times are Warp's per-kernel timing of un-captured steps
-(as ``gpu_step.py``'s breakdown), the floors' the same timing of their launches.
+sample of particles. Every time is Warp's per-kernel GPU timing, the median launch: of the real
+passes over un-captured steps (each runs once a step), of the floors over their own launches.
 
     python3 benchmarks/pass_floor.py --device cuda:0 [--l0 0.0025] [--flow-time 0.3]
 
@@ -237,6 +237,8 @@ gather_x = _gather_kernel("gather_x", False, False)
 gather_xu = _gather_kernel("gather_xu", True, False)
 gather_xp = _gather_kernel("gather_xp", False, True)
 
+KERNELS = {"scan_only": scan_only, "scan_store": scan_store, "scan_stage": scan_stage, "gather_xu": gather_xu,
+           "gather_xp": gather_xp, "gather_x": gather_x, "indices_only": indices_only}
 # (floor, the real kernel's name in Warp's timing, what the floor does)
 FLOORS = [
     ("scan_only", "density_record", "the grid scan alone: rows, spans, candidates' positions, the reach test"),
@@ -282,16 +284,14 @@ class Floors:
                              f"{self.block} x {self.g.list_capacity} do not fit")
 
     def launch(self, name: str) -> None:
-        g, m, n, block = self.g, self.sim.model, self.n, self.block
-        if name in ("scan_only", "scan_store", "scan_stage"):
-            kernel = {"scan_only": scan_only, "scan_store": scan_store, "scan_stage": scan_stage}[name]
-            wp.launch(kernel, n, inputs=[g, m.constants, self.x, self.kind, n, self.scratch, self.counts,
-                                         self.candidates], device=self.dev, block_dim=block)
+        g, n, kernel = self.g, self.n, KERNELS[name]
+        if name.startswith("scan_"):
+            inputs = [g, self.sim.model.constants, self.x, self.kind, n, self.scratch, self.counts, self.candidates]
         elif name == "indices_only":
-            wp.launch(indices_only, n, inputs=[g, n, self.isum], device=self.dev, block_dim=block)
+            inputs = [g, n, self.isum]
         else:
-            kernel = {"gather_x": gather_x, "gather_xu": gather_xu, "gather_xp": gather_xp}[name]
-            wp.launch(kernel, n, inputs=[g, self.x, self.u, self.p, n, self.vsum], device=self.dev, block_dim=block)
+            inputs = [g, self.x, self.u, self.p, n, self.vsum]
+        wp.launch(kernel, n, inputs=inputs, device=self.dev, block_dim=self.block)
 
     def check(self, sample: int = 20_000) -> dict:
         """Each floor against the host's reading of the lists (sample: that many particles)."""

@@ -47,8 +47,8 @@ FIXED_TIME = 0.1  # simulated seconds for the "time to a fixed simulated time" c
 # On CUDA, past the table's resolutions, the production variant (particle loop, dense grid with
 # lists) alone at finer spacings of dam_break_3d, as far as its peak device memory, estimated at
 # PRODUCTION_BYTES_PER_PARTICLE a particle (measured: 550 at 2,680,576 particles, 572 at 17.1M and
-# 577 at 31.6M, NVIDIA H100 and H200 alike at the first), stays under LARGEST_MEMORY_FRACTION of the device's, and its lists' indices within int32:
-# the largest that fits the device.
+# 577 at 31.6M, NVIDIA H100 and H200 alike at the first), stays under LARGEST_MEMORY_FRACTION of
+# the device's, and its lists' indices within int32: the largest that fits the device.
 LARGEST_RES3 = (0.00125, 0.001, 0.0008)  # 17.1M, 31.6M, 59.3M particles (the last past the lists' range)
 PRODUCTION_BYTES_PER_PARTICLE = 580
 LARGEST_MEMORY_FRACTION = 0.7
