@@ -105,7 +105,10 @@ RECORD_MAX_REGISTERS = 56
 # 3.69 against 2.54 ms in mid-flow at 2.68M particles, NVIDIA H200, the same run bit for bit.
 # So did staging the list's stores in shared memory and making them once the scan is done, so
 # that a warp's lanes store entry k together (in mid-flow the stores cost 0.46 ms of the pass's
-# 1.26, benchmarks/pass_floor.py): 2.04 / 2.91 against 1.58 / 2.52 ms, H200.)
+# 1.26, benchmarks/pass_floor.py): 2.04 / 2.91 against 1.58 / 2.52 ms, H200. So did recording a
+# second, near list for the collision pass (its pairs within the collision distance + 2 x 0.2 l0):
+# that pass took half the time, 0.064 against 0.136 ms from rest, but this one 1.24 against 0.80,
+# and the step 1.95 / 3.73 against 1.58 / 2.52 ms, H200; README, "Figures".)
 # The CUDA module of the lists compiles without fused multiply-adds: with them the compiler fuses
 # the unrolled loop's arithmetic otherwise than the grid loop's, and the lists' sums would differ
 # from the grid's in the last bit (tests/test_neighbor_list.py holds them to bit for bit). That
