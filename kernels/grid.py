@@ -125,14 +125,19 @@ def place_in_bins(
     sentinel: int,
     placed_index: wp.array[wp.int32],
     placed_key: wp.array[wp.int32],
+    fill: wp.array[wp.int32],
 ):
     """Scatter each slot to its bin's span (bin_start, the exclusive scan of the bins' counts) at
-    the place :func:`count_bins` gave it; retired slots after every bin, in slot order."""
+    the place :func:`count_bins` gave it; retired slots after every bin, in slot order. Each slot
+    also sets its bin's count back to 0 (the scan has read them), so that the next sort starts
+    from zeroed counts without clearing every bin: on CUDA dam_break_3d at 2.68M particles has
+    27M bins, a 109 MB memset, against 1.6M stores here."""
     i = wp.tid()
     key = cell_key[i]
     p = int(0)
     if key < sentinel:
         p = bin_start[key] + rank[i]
+        fill[key] = 0  # every writer of a bin writes 0: no race to lose
     else:
         p = bin_start[sentinel] + retired_before[i]
     placed_index[p] = i

@@ -899,9 +899,10 @@ class Solver:
         """Stable counting sort of the leading ``count`` slots by ``cell_key``, and the bins'
         starts in ``bin_start`` (CUDA's sort; it runs on the CPU device too, on one thread).
 
-        Clear the bins' counts; count each bin, giving each slot a place in its bin in the order
+        Count each bin (the counts start at 0), giving each slot a place in its bin in the order
         the atomics come; scan the counts into the bins' starts, and the retired slots' flags into
-        their places after the last bin; scatter; then order each bin's few slots by slot, which
+        their places after the last bin; scatter, setting the counts back to 0; then order each
+        bin's few slots by slot, which
         makes the result the stable sort's, the same on every run. It replaces a radix sort and a
         binary search per row and per cell for the starts (0.14 + 0.13 ms per step at 2.68M
         particles on an NVIDIA H200).
@@ -912,13 +913,13 @@ class Solver:
         placed_index, placed_key = self.sorted_index[n:n + count], self.cell_key[n:n + count]
         rank, retired = self._bin_rank[:count], self._retired[:count]
         starts = self.bin_start[:bins + 1]
-        self._bin_fill.zero_()
+        # (the counts are all 0 here: allocated so, and place_in_bins sets the ones it counted back)
         wp.launch(grid_kernels.count_bins, count, inputs=[keys, bins], outputs=[self._bin_fill, rank, retired],
                   device=dev)
         wp.utils.array_scan(self._bin_fill, starts, inclusive=False)
         wp.utils.array_scan(retired, order, inclusive=False)  # scratch until the last pass
         wp.launch(grid_kernels.place_in_bins, count, inputs=[keys, rank, order, starts, bins],
-                  outputs=[placed_index, placed_key], device=dev)
+                  outputs=[placed_index, placed_key, self._bin_fill], device=dev)
         wp.launch(grid_kernels.order_within_bins, count, inputs=[placed_index, placed_key, starts, bins],
                   outputs=[order, keys], device=dev)
 

@@ -89,7 +89,8 @@ def test_cpu_bin_bounds_agree_with_numpy(retired):
 def test_counting_sort_gives_numpy_stable_order_and_bin_starts(count, device):
     """CUDA's counting sort (run here on the device under test) orders the slots as numpy's
     stable argsort, with crowded bins, equal keys and retired particles (the sentinel key) spread
-    through the slots, and its bins' starts are numpy's first slot of every bin."""
+    through the slots, and its bins' starts are numpy's first slot of every bin, twice over: it
+    leaves the bins' counts at 0 for the next sort."""
     sim = mpswarp.Simulation(small_scene(particle_spacing=0.146 / 16), device=device)
     solver, m = sim.solver, sim.model
     n, bins = m.particle_count, m.bin_count
@@ -98,15 +99,17 @@ def test_counting_sort_gives_numpy_stable_order_and_bin_starts(count, device):
     # ~1 particle a bin, 40 in one bin, 25 retired, shuffled
     keys = np.concatenate([rng.integers(0, min(bins, k), k - 65), np.full(40, bins // 2), np.full(25, bins)])
     keys = rng.permutation(keys).astype(np.int32)
-    solver.cell_key.assign(np.concatenate([keys, np.zeros(2 * n - k, np.int32)]))
-    solver.sorted_index.fill_(-1)
-    solver.bin_start.fill_(-1)
-    solver.counting_sort(k)
     ref = np.argsort(keys, kind="stable")
-    np.testing.assert_array_equal(solver.sorted_index.numpy()[:k], ref)
-    np.testing.assert_array_equal(solver.cell_key.numpy()[:k], keys[ref])
     starts = np.searchsorted(keys[ref], np.arange(bins + 1), side="left")
-    np.testing.assert_array_equal(solver.bin_start.numpy()[:bins + 1], starts)
+    for sort in range(2):  # the second sort starts from the counts the first set back to 0
+        solver.cell_key.assign(np.concatenate([keys, np.zeros(2 * n - k, np.int32)]))
+        solver.sorted_index.fill_(-1)
+        solver.bin_start.fill_(-1)
+        solver.counting_sort(k)
+        np.testing.assert_array_equal(solver.sorted_index.numpy()[:k], ref)
+        np.testing.assert_array_equal(solver.cell_key.numpy()[:k], keys[ref])
+        np.testing.assert_array_equal(solver.bin_start.numpy()[:bins + 1], starts)
+        assert not solver._bin_fill.numpy().any()
 
 
 def test_order_within_bins_undoes_any_order_of_the_atomics():
