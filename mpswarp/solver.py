@@ -902,10 +902,9 @@ class Solver:
         Count each bin (the counts start at 0), giving each slot a place in its bin in the order
         the atomics come; scan the counts into the bins' starts, and the retired slots' flags into
         their places after the last bin; scatter, setting the counts back to 0; then order each
-        bin's few slots by slot, which
-        makes the result the stable sort's, the same on every run. It replaces a radix sort and a
-        binary search per row and per cell for the starts (0.14 + 0.13 ms per step at 2.68M
-        particles on an NVIDIA H200).
+        bin's few slots by slot, which makes the result the stable sort's, the same on every run.
+        It replaces a radix sort and a binary search per row and per cell for the starts (0.14 +
+        0.13 ms per step at 2.68M particles on an NVIDIA H200).
         """
         m = self.model
         dev, bins, n = m.device, m.bin_count, m.particle_count
