@@ -87,7 +87,7 @@ def main(argv=None) -> int:
         k = stretch_of(sim.time)
         sim.step(1, check=sim.step_count % 50 == 0)
         now = sim.fluid_positions() / l0
-        active = sim.particle_kinds()[: sim.fluid_count] == mpswarp.FLUID
+        active = sim.fluid_active()
         for replay in replays:
             replay.step(k, start, now, active)
         largest[k].append(float(np.linalg.norm((now - start)[active], axis=1).max()))

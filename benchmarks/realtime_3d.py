@@ -88,7 +88,7 @@ class FlowReadings:
     def __call__(self, sim) -> None:
         self.samples += 1
         n = sim.fluid_number_densities()
-        active = sim.particle_kinds()[: sim.fluid_count] == mpswarp.FLUID
+        active = sim.fluid_active()
         self.compression = max(self.compression, float(np.percentile(n[active] / sim.model.n0 - 1.0,
                                                                      COMPRESSION_PERCENTILE)))
         speed = float(np.linalg.norm(sim.fluid_velocities()[active], axis=1).max())
@@ -103,7 +103,7 @@ def sample_read_seconds(sim, repeats: int = 5) -> float:
     for _ in range(repeats):
         wp.synchronize_device(sim.device)
         t0 = time.perf_counter()
-        active = sim.particle_kinds()[: sim.fluid_count] == mpswarp.FLUID
+        active = sim.fluid_active()
         validation.surge_front(sim.fluid_positions(), sim.model.l0, active)
         FlowReadings()(sim)
         times.append(time.perf_counter() - t0)

@@ -325,6 +325,11 @@ class Simulation:
         """(N_fluid,) number densities n* of the last step [1]."""
         return self._fluid(self.state.particle_n)
 
+    def fluid_active(self) -> np.ndarray:
+        """(N_fluid,) True for the fluid particles still in the run (False: retired, left the box),
+        in the order of the other fluid_* arrays."""
+        return self._fluid(self.state.particle_kind) != RETIRED
+
     def particle_positions(self) -> np.ndarray:
         """(N, d) positions of all particles (fluid, wall, dummy) in the scene's order [m]."""
         return self._by_id(self.state.particle_x)[:, : self.model.dimension]

@@ -97,7 +97,7 @@ def surge_front_history(sim, t_star, column_width: float, back_wall: float = 0.0
     z = []
     for t in time_from_t_star(t_star, column_width, g):
         sim.advance_to(float(t))
-        active = sim.particle_kinds()[: sim.fluid_count] == FLUID
+        active = sim.fluid_active()
         z.append(surge_front(sim.fluid_positions(), sim.model.l0, active, back_wall) / column_width)
         if observe is not None:
             observe(sim)

@@ -77,6 +77,8 @@ def test_escaped_particle_retired_when_scene_says(device):
     frame = sim.snapshot()
     assert not frame.active[i] and frame.active.sum() == sim.fluid_count - 1
     assert sim.particle_kinds()[i] == mpswarp.RETIRED
+    np.testing.assert_array_equal(sim.fluid_active(), sim.particle_kinds()[: sim.fluid_count] == mpswarp.FLUID)
+    assert not sim.fluid_active()[i] and sim.fluid_active().sum() == sim.fluid_count - 1
 
 
 def test_nan_stops_the_run(device):
