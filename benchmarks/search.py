@@ -103,10 +103,8 @@ def largest_fitting(total_memory: int) -> list[float]:
     """The spacings of LARGEST_RES3 whose production run fits ``total_memory`` bytes (estimated)
     and the int32 range of the neighbour lists' indices (the solver refuses more: about 38M
     particles in 3D)."""
-    import numpy as np
-
     import mpswarp
-    from mpswarp.model import list_capacity, list_index_end
+    from mpswarp.model import KERNEL_INDEX_MAX, list_capacity, list_index_end
 
     budget = LARGEST_MEMORY_FRACTION * total_memory
     fitting = []
@@ -114,7 +112,7 @@ def largest_fitting(total_memory: int) -> list[float]:
         scene = scene_at("dam_break_3d", r)
         total = mpswarp.count_particles(scene).total
         capacity = list_capacity(scene.dimension, scene.numerics.re_over_l0)
-        if total * PRODUCTION_BYTES_PER_PARTICLE <= budget and list_index_end(total, capacity) <= np.iinfo(np.int32).max:
+        if total * PRODUCTION_BYTES_PER_PARTICLE <= budget and list_index_end(total, capacity) <= KERNEL_INDEX_MAX:
             fitting.append(r)
     return fitting
 

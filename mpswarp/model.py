@@ -46,10 +46,15 @@ def list_capacity(dimension: int, re_over_l0: float) -> int:
     return 8 * math.ceil(1.6 * lattice_sites_within(dimension, re_over_l0 + LIST_SKIN) / 8)
 
 
+# The largest index the kernels' 32-bit index arithmetic holds (Solver's arrays are refused past it).
+KERNEL_INDEX_MAX = 2**31 - 1
+
+
 def list_index_end(particles: int, capacity: int) -> int:
     """The largest index the passes' loops over the neighbour lists reach: a loop ends at
     i + count * n (slot-major) or i * capacity + count, one list beyond the last entry. The
-    kernels' index arithmetic is 32-bit, so it must stay within int32 (Solver.set_neighbor_list)."""
+    kernels' index arithmetic is 32-bit, so it must stay within KERNEL_INDEX_MAX
+    (Solver.set_neighbor_list)."""
     return particles * (capacity + 1)
 
 

@@ -34,7 +34,7 @@ from .kernels.passes import (
 )
 from .checks import check_choice, check_flag, check_integer
 from .errors import SceneError
-from .model import Model, State, list_index_end
+from .model import KERNEL_INDEX_MAX, Model, State, list_index_end
 from .scene import GRIDS, SEARCHES, VELOCITY_COURANT_LIMIT
 
 _INT_MAX = np.iinfo(np.int32).max
@@ -66,7 +66,7 @@ _FLAG_SLOTS = (STATUS_MARGIN_COUNT, STATUS_ESCAPED_COUNT, STATUS_NAN_COUNT)  # c
 def _check_index_range(entries: int, what: str, instead: str) -> None:
     """Refuse an array whose indices (up to ``entries``) the kernels' 32-bit index arithmetic would
     overflow, before it is allocated."""
-    if entries > _INT_MAX:
+    if entries > KERNEL_INDEX_MAX:
         raise SceneError("particle_spacing", f"{what} take indices up to {entries:,}, past the int32 range of the "
                                              f"kernels' index arithmetic: a coarser particle_spacing, {instead}")
 
